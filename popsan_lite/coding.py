@@ -1,0 +1,152 @@
+"""Population encoder and decoder (paper Sec. 2.2, eqs. 1-2; supplementary Sec. 1).
+
+Encoder, per observation dimension i, a population of P_in neurons with Gaussian receptive
+fields (mu, sigma):
+
+    A = exp(-1/2 ((s_i - mu) / sigma)^2)                                       (paper eq. 1)
+
+then spikes over T timesteps, either
+
+* deterministic: one-step soft-reset IF neurons, ``v += A``; spike when ``v > 1 - eps``, then
+  ``v -= 1 - eps`` (paper eq. 2, eps = 0.001), or
+* probabilistic: independent Bernoulli(A) spikes at every timestep.
+
+Gradient (supplementary Sec. 1): straight-through to A, ``dL/dA = sum_t dL/do_t^(0)``, then
+
+    dL/dmu = dL/dA * A * (s - mu) / sigma^2,     dL/dsigma = dL/dA * A * (s - mu)^2 / sigma^3.
+
+Decoder, per action dimension j: ``a_j = W_d^(j) . fr^(j) + b_d^(j)`` with ``fr = count / T``
+(Algorithm 1, last loop), a grouped linear layer (one weight vector and bias per dimension).
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+ENCODINGS = ("deterministic", "probabilistic")
+EPS = 1e-3  # eps of paper eq. 2
+MEAN_RANGE = (-3.0, 3.0)  # mu initialised evenly on the clipped range of the normalised obs
+STD_INIT = math.sqrt(0.15)  # sigma initialisation of the reference code
+
+
+class GaussianStimulation(torch.autograd.Function):
+    """A = exp(-1/2 ((s - mu)/sigma)^2) with the hand-derived gradients of supplementary Sec. 1.
+
+    ``s`` is (B, N, 1), ``mu`` and ``sigma`` are (N, P); returns A of shape (B, N, P).
+    """
+
+    @staticmethod
+    def forward(ctx, s, mu, sigma):
+        diff = s - mu
+        A = torch.exp(-0.5 * (diff / sigma) ** 2)
+        ctx.save_for_backward(diff, sigma, A)
+        return A
+
+    @staticmethod
+    def backward(ctx, g_A):
+        diff, sigma, A = ctx.saved_tensors
+        gA = g_A * A
+        g_mu = gA * diff / sigma ** 2  # dL/dmu
+        g_sigma = gA * diff ** 2 / sigma ** 3  # dL/dsigma
+        g_s = -g_mu if ctx.needs_input_grad[0] else None
+        return (g_s.sum(-1, keepdim=True) if g_s is not None else None,
+                g_mu.sum(0), g_sigma.sum(0))
+
+
+class StraightThrough(torch.autograd.Function):
+    """Spikes in the forward pass, ``dL/dA = sum_t dL/do_t`` in the backward pass."""
+
+    @staticmethod
+    def forward(ctx, A, spikes):
+        return spikes
+
+    @staticmethod
+    def backward(ctx, g_spikes):
+        return g_spikes.sum(0), None
+
+
+def deterministic_spikes(A: torch.Tensor, timesteps: int, eps: float = EPS) -> torch.Tensor:
+    """Soft-reset IF spikes of paper eq. 2 for stimulation A (any shape) -> (T, *A.shape)."""
+    out = A.new_empty((timesteps, *A.shape))
+    v = torch.zeros_like(A)
+    for t in range(timesteps):
+        v = v + A
+        fired = v > 1.0 - eps
+        out[t] = fired
+        v = v - fired.to(A.dtype) * (1.0 - eps)
+    return out
+
+
+def probabilistic_spikes(A: torch.Tensor, timesteps: int, generator=None) -> torch.Tensor:
+    """Independent Bernoulli(A) spikes at every timestep -> (T, *A.shape)."""
+    probs = A.detach().clamp(0.0, 1.0).expand(timesteps, *A.shape)
+    return torch.bernoulli(probs, generator=generator)
+
+
+def initial_means(obs_dim: int, pop: int, mean_range=MEAN_RANGE) -> torch.Tensor:
+    """Receptive-field centres evenly spaced on ``mean_range`` (one centre at 0 when P = 1)."""
+    lo, hi = mean_range
+    row = torch.linspace(lo, hi, pop) if pop > 1 else torch.tensor([0.5 * (lo + hi)])
+    return row.repeat(obs_dim, 1)
+
+
+class PopulationEncoder(nn.Module):
+    """Gaussian receptive fields, then deterministic or probabilistic spikes (paper eqs. 1-2).
+
+    ``forward(s, timesteps) -> (T, B, obs_dim * pop)`` with neurons ordered dimension-major
+    (the P neurons of dimension 0, then those of dimension 1, ...). ``learnable=False`` freezes
+    mu and sigma (the fixed-encoder ablation). ``manual_grad`` picks the hand-derived gradient
+    of supplementary Sec. 1 for mu and sigma; otherwise autograd differentiates eq. 1.
+    """
+
+    def __init__(self, obs_dim: int, pop: int = 10, encoding: str = "deterministic",
+                 learnable: bool = True, mean_range=MEAN_RANGE, std: float = STD_INIT,
+                 eps: float = EPS, manual_grad: bool = True):
+        super().__init__()
+        if encoding not in ENCODINGS:
+            raise ValueError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
+        if pop < 1:
+            raise ValueError(f"the input population size must be at least 1, got {pop}")
+        self.obs_dim, self.pop, self.encoding, self.eps = obs_dim, pop, encoding, eps
+        self.manual_grad = manual_grad
+        self.mu = nn.Parameter(initial_means(obs_dim, pop, mean_range), requires_grad=learnable)
+        self.sigma = nn.Parameter(torch.full((obs_dim, pop), float(std)), requires_grad=learnable)
+
+    def stimulation(self, s: torch.Tensor) -> torch.Tensor:
+        """A of paper eq. 1, shape (B, obs_dim, pop)."""
+        if self.manual_grad:
+            return GaussianStimulation.apply(s.unsqueeze(-1), self.mu, self.sigma)
+        return torch.exp(-0.5 * ((s.unsqueeze(-1) - self.mu) / self.sigma) ** 2)
+
+    def forward(self, s: torch.Tensor, timesteps: int) -> torch.Tensor:
+        A = self.stimulation(s).flatten(1)  # (B, obs_dim * pop)
+        with torch.no_grad():
+            if self.encoding == "deterministic":
+                spikes = deterministic_spikes(A, timesteps, self.eps)
+            else:
+                spikes = probabilistic_spikes(A, timesteps)
+        return StraightThrough.apply(A, spikes) if A.requires_grad else spikes
+
+
+class PopulationDecoder(nn.Module):
+    """``a_j = W_d^(j) . fr^(j) + b_d^(j)``: one weight vector and bias per action dimension.
+
+    Initialised like the reference code's grouped ``Conv1d`` (PyTorch's default: uniform in
+    +-1/sqrt(pop) for weights and bias).
+    """
+
+    def __init__(self, act_dim: int, pop: int = 10):
+        super().__init__()
+        if pop < 1:
+            raise ValueError(f"the output population size must be at least 1, got {pop}")
+        self.act_dim, self.pop = act_dim, pop
+        bound = 1.0 / math.sqrt(pop)
+        self.weight = nn.Parameter(torch.empty(act_dim, pop).uniform_(-bound, bound))
+        self.bias = nn.Parameter(torch.empty(act_dim).uniform_(-bound, bound))
+
+    def forward(self, fr: torch.Tensor) -> torch.Tensor:
+        """``fr`` (B, act_dim * pop) firing rates -> (B, act_dim) raw actions."""
+        fr = fr.view(fr.shape[0], self.act_dim, self.pop)
+        return torch.einsum("bjp,jp->bj", fr, self.weight) + self.bias

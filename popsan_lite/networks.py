@@ -1,0 +1,198 @@
+"""PopSAN (paper Algorithm 1), the deep actor and critics, and the observation normaliser.
+
+``PopSAN`` = ``PopulationEncoder`` -> ``SpikingMLP`` (LIF layers) -> ``PopulationDecoder``.
+``SpikingMLP`` runs either the fused hand-derived BPTT (``backward="manual"``, the default and
+the fast path, ``bptt.py``) or the step-by-step reference loop differentiated by autograd
+(``backward="autograd"``, ``neurons.LIFLayer``). Both paths share parameters and agree.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from . import bptt
+from .coding import PopulationDecoder, PopulationEncoder
+from .neurons import D_C, D_V, V_TH, WINDOW, LIFLayer
+
+BACKWARDS = ("manual", "autograd")
+OUTPUTS = ("tanh", "none")
+
+
+def check_obs(obs: torch.Tensor, obs_dim: int, who: str) -> torch.Tensor:
+    """Return ``obs`` as a (B, obs_dim) batch, or raise a ValueError that says what to fix."""
+    if not isinstance(obs, torch.Tensor):
+        raise TypeError(f"{who} expects a torch.Tensor observation, got {type(obs).__name__}; "
+                        "convert it with torch.as_tensor(obs, dtype=torch.float32)")
+    if obs.dim() == 1:
+        obs = obs.unsqueeze(0)
+    if obs.dim() != 2 or obs.shape[-1] != obs_dim:
+        raise ValueError(f"{who} expects observations of shape (batch, {obs_dim}) or ({obs_dim},), "
+                         f"got {tuple(obs.shape)}; check that the network was built for this "
+                         "environment's observation space")
+    if not torch.isfinite(obs).all():
+        raise ValueError(f"{who} got an observation with NaN or infinite values; check the "
+                         "environment (or the normaliser) that produced it")
+    return obs
+
+
+class SpikingMLP(nn.Module):
+    """LIF layers ``sizes[0] -> sizes[1] -> ... -> sizes[-1]``, all with bias (Algorithm 1).
+
+    ``forward(x)`` takes input spikes (T, B, sizes[0]) and returns the list of every layer's
+    spike trains, each (T, B, sizes[k]).
+    """
+
+    def __init__(self, sizes, d_c: float = D_C, d_v: float = D_V, v_th: float = V_TH,
+                 window: float = WINDOW, reset: str = "hard", detach_reset: bool = True,
+                 backward: str = "manual"):
+        super().__init__()
+        if backward not in BACKWARDS:
+            raise ValueError(f"backward must be one of {BACKWARDS}, got {backward!r}")
+        self.layers = nn.ModuleList(
+            LIFLayer(i, o, d_c, d_v, v_th, window, reset, detach_reset)
+            for i, o in zip(sizes[:-1], sizes[1:]))
+        self.backward_mode = backward
+        self.options = dict(d_c=d_c, d_v=d_v, v_th=v_th, window=window, reset=reset,
+                            detach_reset=detach_reset)
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        if self.backward_mode == "manual":
+            return list(bptt.spiking_mlp(x, [l.fc.weight for l in self.layers],
+                                         [l.fc.bias for l in self.layers], **self.options))
+        return self.reference_forward(x)
+
+    def reference_forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """Algorithm 1 as written: for t in 1..T, for k in 1..K, one LIF update."""
+        states = [layer.init_state(x.shape[1]) for layer in self.layers]
+        trains = [[] for _ in self.layers]
+        for t in range(x.shape[0]):
+            o = x[t]
+            for k, layer in enumerate(self.layers):
+                o, states[k] = layer(o, states[k])
+                trains[k].append(o)
+        return [torch.stack(tr) for tr in trains]
+
+
+class PopSAN(nn.Module):
+    """Population-coded spiking actor network (paper Algorithm 1).
+
+    ``forward(obs)`` maps normalised observations (B, obs_dim) to actions (B, act_dim):
+    ``act_limit * tanh(a)`` for ``output="tanh"`` (TD3, DDPG, PPO mean) or the raw decoder
+    output ``a`` for ``output="none"`` (SAC's Gaussian mean). ``forward(obs, return_spikes=True)``
+    also returns a dict with the spike trains of the encoder (``"input"``) and every LIF layer
+    (``"layer1"``, ...), each (T, B, N), for analysis and energy counting.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden=(256, 256), timesteps: int = 5,
+                 in_pop: int = 10, out_pop: int = 10, encoding: str = "deterministic",
+                 learnable_encoder: bool = True, act_limit: float = 1.0, output: str = "tanh",
+                 backward: str = "manual", detach_reset: bool = True, reset: str = "hard",
+                 d_c: float = D_C, d_v: float = D_V, v_th: float = V_TH, window: float = WINDOW):
+        super().__init__()
+        if timesteps < 1:
+            raise ValueError(f"timesteps must be at least 1, got {timesteps}")
+        if output not in OUTPUTS:
+            raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
+        if obs_dim < 1 or act_dim < 1:
+            raise ValueError(f"obs_dim and act_dim must be positive, got {obs_dim}, {act_dim}")
+        self.obs_dim, self.act_dim, self.timesteps = obs_dim, act_dim, timesteps
+        self.act_limit, self.output = float(act_limit), output
+        self.encoder = PopulationEncoder(obs_dim, in_pop, encoding, learnable_encoder,
+                                         manual_grad=backward == "manual")
+        sizes = [obs_dim * in_pop, *hidden, act_dim * out_pop]
+        self.snn = SpikingMLP(sizes, d_c, d_v, v_th, window, reset, detach_reset, backward)
+        self.decoder = PopulationDecoder(act_dim, out_pop)
+
+    def forward(self, obs: torch.Tensor, return_spikes: bool = False):
+        obs = check_obs(obs, self.obs_dim, "PopSAN")
+        x = self.encoder(obs, self.timesteps)
+        trains = self.snn(x)
+        a = self.decoder(trains[-1].mean(0))  # fr = spike count / T
+        if self.output == "tanh":
+            a = self.act_limit * torch.tanh(a)
+        if not return_spikes:
+            return a
+        spikes = {"input": x.detach(), **{f"layer{k + 1}": s.detach() for k, s in enumerate(trains)}}
+        return a, spikes
+
+
+def mlp(sizes, activation=nn.ReLU, out_activation=None) -> nn.Sequential:
+    """Linear layers with ``activation`` between them (PyTorch default initialisation)."""
+    layers = []
+    for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append(nn.Linear(n_in, n_out))
+        act = activation if i < len(sizes) - 2 else out_activation
+        if act is not None:
+            layers.append(act())
+    return nn.Sequential(*layers)
+
+
+class MLPActor(nn.Module):
+    """Deep actor (256, relu, 256, relu, tanh) * act_limit (supplementary Sec. 2)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden=(256, 256), act_limit: float = 1.0,
+                 output: str = "tanh"):
+        super().__init__()
+        if output not in OUTPUTS:
+            raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
+        self.obs_dim, self.act_dim, self.act_limit, self.output = obs_dim, act_dim, float(act_limit), output
+        self.net = mlp([obs_dim, *hidden, act_dim])
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        a = self.net(check_obs(obs, self.obs_dim, "MLPActor"))
+        return self.act_limit * torch.tanh(a) if self.output == "tanh" else a
+
+
+class QCritic(nn.Module):
+    """Action-value critic Q(s, a): (256, relu, 256, relu, linear)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden=(256, 256)):
+        super().__init__()
+        self.net = mlp([obs_dim + act_dim, *hidden, 1])
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([obs, act], dim=-1)).squeeze(-1)
+
+
+class VCritic(nn.Module):
+    """State-value critic V(s) for PPO: (256, relu, 256, relu, linear)."""
+
+    def __init__(self, obs_dim: int, hidden=(256, 256)):
+        super().__init__()
+        self.net = mlp([obs_dim, *hidden, 1])
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs).squeeze(-1)
+
+
+class ObsNormalizer(nn.Module):
+    """Running mean/variance normaliser: ``s = clip((o - mean) / sqrt(var + 1e-8), -3, 3)``.
+
+    Statistics are buffers (saved in the state dict) updated with ``update(batch)`` by the
+    parallel-variance formula of Chan et al.; ``forward`` only normalises.
+    """
+
+    def __init__(self, obs_dim: int, clip: float = 3.0, eps: float = 1e-8):
+        super().__init__()
+        self.obs_dim, self.clip, self.eps = obs_dim, clip, eps
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("mean", torch.zeros(obs_dim, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(obs_dim, dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, obs: torch.Tensor) -> None:
+        obs = check_obs(torch.as_tensor(obs), self.obs_dim, "ObsNormalizer").to(torch.float64)
+        n = obs.shape[0]
+        b_mean, b_var = obs.mean(0), obs.var(0, unbiased=False)
+        total = self.count + n
+        delta = b_mean - self.mean
+        m2 = self.var * self.count + b_var * n + delta ** 2 * self.count * n / total
+        self.mean += delta * n / total
+        self.var.copy_(m2 / total)
+        self.count.copy_(total)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        obs = check_obs(obs, self.obs_dim, "ObsNormalizer")
+        std = torch.sqrt(self.var + self.eps).to(obs.dtype)
+        s = (obs - self.mean.to(obs.dtype)) / std
+        return s.clamp(-self.clip, self.clip)
