@@ -35,78 +35,87 @@ class SpikingMLPFunction(torch.autograd.Function):
     ``apply(x, options, W_1, b_1, ..., W_K, b_K)`` with input spikes ``x`` of shape (T, B, N_0)
     and ``options = (d_c, d_v, v_th, window, reset, detach_reset)``. Returns a tuple of the spike
     trains of every layer, each (T, B, N_k); the last one feeds the decoder.
+
+    Implementation notes. The backward folds every case into one recursion per layer,
+    ``g_v_t = A_t + M_t * g_v_{t+1}`` with ``A = z(v) * g_o`` and
+    ``M = d_v (1 - o)`` (hard reset, detached) or ``d_v`` (soft, detached), minus
+    ``d_v * z(v) * R`` with ``R = v`` (hard) or ``V_th`` (soft) when the reset is differentiated.
+    Both A and M are whole-tensor operations; the time loop is one fused op per step.
     """
 
     @staticmethod
     def forward(ctx, x, options, *params):
         d_c, d_v, v_th, _window, reset, _detach = options
         T, B = x.shape[0], x.shape[1]
-        inputs, volts, spikes = [x], [], []
+        inputs, volts, fired = [x], [], []
         o_in = x
         for k in range(len(params) // 2):
             W, b = params[2 * k], params[2 * k + 1]
             # Input current W o_t + b for every timestep in one matrix product.
             drive = torch.addmm(b, o_in.reshape(T * B, -1), W.t()).view(T, B, -1)
+            C = torch.empty_like(drive)
             V = torch.empty_like(drive)
-            O = torch.empty_like(drive)
-            c = torch.zeros_like(drive[0])
-            v = torch.zeros_like(c)
-            o = torch.zeros_like(c)
-            for t in range(T):
-                c = c.mul_(d_c).add_(drive[t])  # c_t = d_c c_{t-1} + W o_t + b
+            F = torch.empty(drive.shape, dtype=torch.bool, device=drive.device)
+            C[0] = drive[0]  # all state starts at zero
+            V[0] = drive[0]
+            torch.gt(V[0], v_th, out=F[0])
+            for t in range(1, T):
+                torch.add(drive[t], C[t - 1], alpha=d_c, out=C[t])  # c_t = d_c c_{t-1} + W o_t + b
+                v = torch.mul(V[t - 1], d_v, out=V[t])
                 if reset == "hard":  # v_t = d_v v_{t-1} (1 - o_{t-1}) + c_t
-                    v = torch.addcmul(c, v, 1.0 - o, value=d_v)
+                    v.masked_fill_(F[t - 1], 0.0)
                 else:  # v_t = d_v (v_{t-1} - V_th o_{t-1}) + c_t
-                    v = torch.add(c, v - v_th * o, alpha=d_v)
-                V[t] = v
-                O[t] = v > v_th  # o_t = 1[v_t > V_th]
-                o = O[t]
+                    v.sub_(F[t - 1].to(v.dtype), alpha=d_v * v_th)
+                v.add_(C[t])
+                torch.gt(v, v_th, out=F[t])  # o_t = 1[v_t > V_th]
+            O = F.to(x.dtype)
             volts.append(V)
-            spikes.append(O)
+            fired.append(F)
             inputs.append(O)
             o_in = O
         ctx.options = options
-        ctx.n_layers = len(spikes)
-        ctx.save_for_backward(*inputs[:-1], *volts, *spikes, *params)
-        return tuple(spikes)
+        ctx.n_layers = len(volts)
+        ctx.save_for_backward(*inputs[:-1], *volts, *fired, *params)
+        return tuple(inputs[1:])
 
     @staticmethod
     def backward(ctx, *grad_spikes):
         d_c, d_v, v_th, window, reset, detach_reset = ctx.options
         K = ctx.n_layers
         saved = ctx.saved_tensors
-        inputs, volts, spikes, params = saved[:K], saved[K:2 * K], saved[2 * K:3 * K], saved[3 * K:]
+        inputs, volts, fired, params = saved[:K], saved[K:2 * K], saved[2 * K:3 * K], saved[3 * K:]
         grads = [None] * len(params)
         g_o = grad_spikes[K - 1]
-        g_o = torch.zeros_like(spikes[K - 1]) if g_o is None else g_o
+        g_o = torch.zeros_like(volts[K - 1]) if g_o is None else g_o
         g_x = None
         for k in reversed(range(K)):
-            V, O, W = volts[k], spikes[k], params[2 * k]
-            T = V.shape[0]
-            z = ((V - v_th).abs() < window).to(V.dtype)  # pseudo-gradient z(v_t), eq. 4
+            V, F, W = volts[k], fired[k], params[2 * k]
+            T, B = V.shape[0], V.shape[1]
+            z = ((V - v_th).abs_() < window).to(V.dtype)  # pseudo-gradient z(v_t), eq. 4
+            A = z * g_o
+            if reset == "hard":
+                M = (~F).to(V.dtype).mul_(d_v)  # d_v (1 - o_t)
+                if not detach_reset:
+                    M.sub_(z * V, alpha=d_v)  # o_t also enters v_{t+1} through the reset
+            else:
+                M = torch.full_like(V, d_v)
+                if not detach_reset:
+                    M.sub_(z, alpha=d_v * v_th)
+            G_v = torch.empty_like(V)
             G_c = torch.empty_like(V)
-            g_v = g_c = None
-            for t in reversed(range(T)):
-                g_o_t = g_o[t]
-                if g_v is None:  # t = T: no gradient from the future
-                    g_v = z[t] * g_o_t
-                    g_c = g_v.clone()
-                else:
-                    if not detach_reset:  # o_t also enters v_{t+1} through the reset
-                        reset_term = V[t] if reset == "hard" else v_th
-                        g_o_t = g_o_t - d_v * reset_term * g_v
-                    carry = d_v * (1.0 - O[t]) if reset == "hard" else d_v
-                    g_v = z[t] * g_o_t + carry * g_v  # eq. 7, line 1
-                    g_c = g_v + d_c * g_c  # eq. 7, line 2 (corrected index, see module doc)
-                G_c[t] = g_c
-            flat_gc = G_c.reshape(-1, G_c.shape[-1])
-            grads[2 * k] = flat_gc.t() @ inputs[k].reshape(flat_gc.shape[0], -1)  # eq. 9
+            G_v[T - 1] = A[T - 1]  # t = T: no gradient from the future
+            G_c[T - 1] = A[T - 1]
+            for t in range(T - 2, -1, -1):
+                torch.addcmul(A[t], M[t], G_v[t + 1], out=G_v[t])  # eq. 7, line 1
+                torch.add(G_v[t], G_c[t + 1], alpha=d_c, out=G_c[t])  # eq. 7, line 2 (corrected)
+            flat_gc = G_c.view(T * B, -1)
+            grads[2 * k] = flat_gc.t() @ inputs[k].reshape(T * B, -1)  # eq. 9
             grads[2 * k + 1] = flat_gc.sum(0)  # eq. 9
             if k > 0 or ctx.needs_input_grad[0]:
-                g_prev = (flat_gc @ W).view(T, V.shape[1], -1)  # eq. 7, line 3
+                g_prev = (flat_gc @ W).view(T, B, -1)  # eq. 7, line 3
                 if k > 0:
                     extra = grad_spikes[k - 1]
-                    g_o = g_prev if extra is None else g_prev + extra
+                    g_o = g_prev if extra is None else g_prev.add_(extra)
                 else:
                     g_x = g_prev
         return (g_x, None, *grads)

@@ -1,0 +1,85 @@
+"""PopSAN and the deep networks: shapes, options and clear errors."""
+import pytest
+import torch
+
+from popsan_lite import MLPActor, ObsNormalizer, PopSAN, QCritic, VCritic
+
+
+def test_popsan_shapes_and_spikes():
+    net = PopSAN(17, 6, timesteps=5, in_pop=10, out_pop=10)
+    a, spikes = net(torch.randn(7, 17), return_spikes=True)
+    assert a.shape == (7, 6) and a.abs().max() <= 1.0
+    assert spikes["input"].shape == (5, 7, 170)
+    assert spikes["layer1"].shape == (5, 7, 256) and spikes["layer2"].shape == (5, 7, 256)
+    assert spikes["layer3"].shape == (5, 7, 60)
+    assert set(torch.cat([s.flatten() for s in spikes.values()]).unique().tolist()) <= {0.0, 1.0}
+    assert net(torch.randn(17)).shape == (1, 6)
+
+
+def test_act_limit_and_raw_output():
+    torch.manual_seed(0)
+    net = PopSAN(3, 1, act_limit=3.0)
+    raw = PopSAN(3, 1, output="none")
+    raw.load_state_dict(net.state_dict())
+    obs = torch.randn(5, 3)
+    assert torch.allclose(net(obs), 3.0 * torch.tanh(raw(obs)))
+
+
+def test_deterministic_popsan_is_deterministic():
+    net = PopSAN(4, 2)
+    obs = torch.randn(3, 4)
+    assert torch.equal(net(obs), net(obs))
+
+
+@pytest.mark.parametrize("obs, message", [
+    (torch.randn(3, 5), r"shape \(batch, 4\)"),
+    (torch.randn(2, 3, 4), r"shape \(batch, 4\)"),
+    (torch.tensor([[0.0, float("nan"), 0.0, 0.0]]), "NaN"),
+    (torch.tensor([[0.0, float("inf"), 0.0, 0.0]]), "NaN or infinite"),
+])
+def test_bad_observations_raise_clear_errors(obs, message):
+    for net in (PopSAN(4, 2), MLPActor(4, 2), ObsNormalizer(4)):
+        with pytest.raises(ValueError, match=message):
+            net(obs)
+
+
+def test_numpy_observation_is_refused_with_a_hint():
+    import numpy as np
+    with pytest.raises(TypeError, match="torch.as_tensor"):
+        PopSAN(4, 2)(np.zeros(4))
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(encoding="rate"), "encoding must be one of"),
+    (dict(backward="magic"), "backward must be one of"),
+    (dict(timesteps=0), "timesteps must be at least 1"),
+    (dict(output="sigmoid"), "output must be one of"),
+    (dict(reset="zero"), "reset must be one of"),
+    (dict(in_pop=0), "population size"),
+])
+def test_invalid_popsan_options(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        PopSAN(4, 2, **kwargs)
+
+
+def test_mlp_networks():
+    actor, q, v = MLPActor(4, 2, act_limit=2.0), QCritic(4, 2), VCritic(4)
+    obs = torch.randn(9, 4)
+    assert actor(obs).shape == (9, 2) and actor(obs).abs().max() <= 2.0
+    assert q(obs, actor(obs)).shape == (9,) and v(obs).shape == (9,)
+
+
+def test_normaliser_running_statistics_and_clip():
+    torch.manual_seed(0)
+    norm = ObsNormalizer(2)
+    data = torch.randn(1000, 2, dtype=torch.float64) * torch.tensor([2.0, 0.5]) + torch.tensor([1.0, -1.0])
+    for chunk in data.split(137):
+        norm.update(chunk)
+    assert torch.allclose(norm.mean, data.mean(0))
+    assert torch.allclose(norm.var, data.var(0, unbiased=False))
+    assert norm.count.item() == 1000
+    s = norm(torch.tensor([[1.0 + 100.0, -1.0]]))
+    assert s[0, 0].item() == 3.0 and abs(s[0, 1].item()) < 0.1
+    restored = ObsNormalizer(2)
+    restored.load_state_dict(norm.state_dict())
+    assert torch.equal(restored.mean, norm.mean)

@@ -1,0 +1,42 @@
+"""Every notebook is committed stripped, uses kernel python3, follows the house layout, and
+executes top to bottom in smoke mode (POPSAN_SMOKE=1) in a fresh kernel."""
+import re
+from pathlib import Path
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("*.ipynb"))
+
+
+def test_notebooks_exist_and_are_numbered_in_reading_order():
+    names = [p.name for p in NOTEBOOKS]
+    assert len(names) >= 3
+    numbers = [int(re.match(r"(\d\d)_[a-z0-9_]+\.ipynb$", n).group(1)) for n in names]
+    assert numbers == list(range(1, len(numbers) + 1)), names
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebook_layout(path):
+    nb = nbformat.read(path, as_version=4)
+    assert nb.metadata["kernelspec"]["name"] == "python3"
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(not c.get("outputs") and c.get("execution_count") is None for c in code), "commit it stripped"
+    tagged = [c for c in code if "parameters" in c.metadata.get("tags", [])]
+    assert len(tagged) == 1 and "POPSAN_SMOKE" in tagged[0].source
+    first, last = nb.cells[0], nb.cells[-1]
+    assert first.cell_type == "markdown" and "Time:" in first.source and "learn" in first.source
+    assert last.cell_type == "markdown" and "Exercises" in last.source
+    assert any("assert " in c.source for c in code), "a notebook asserts its own key results"
+    assert any("popsan_lite" in c.source for c in code), "notebooks import the library"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebook_executes_in_smoke_mode(path, tmp_path, monkeypatch):
+    monkeypatch.setenv("POPSAN_SMOKE", "1")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    nb = nbformat.read(path, as_version=4)
+    client = NotebookClient(nb, timeout=600, kernel_name="python3",
+                            resources={"metadata": {"path": str(tmp_path)}})
+    client.execute()  # raises CellExecutionError on the first failing cell
