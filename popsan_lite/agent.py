@@ -1,0 +1,64 @@
+"""What every algorithm shares: actor construction, checkpointable parts, Polyak averaging."""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .config import TrainConfig
+from .envs import EnvSpec
+from .networks import MLPActor, PopSAN
+
+
+def make_actor(cfg: TrainConfig, spec: EnvSpec, output: str = "tanh", act_limit: float | None = None) -> nn.Module:
+    """The actor named by ``cfg.actor``: PopSAN (spiking) or the deep MLP, mapping normalised
+    observations to ``act_limit * tanh(a)`` (``output="tanh"``) or the raw ``a`` (``"none"``)."""
+    limit = spec.act_limit if act_limit is None else act_limit
+    if cfg.actor == "popsan":
+        return PopSAN(spec.obs_dim, spec.act_dim, hidden=cfg.hidden, timesteps=cfg.timesteps,
+                      in_pop=cfg.in_pop, out_pop=cfg.out_pop, encoding=cfg.encoding,
+                      learnable_encoder=not cfg.fixed_encoder, act_limit=limit, output=output,
+                      backward=cfg.backward, detach_reset=cfg.detach_reset)
+    return MLPActor(spec.obs_dim, spec.act_dim, cfg.hidden, act_limit=limit, output=output)
+
+
+@torch.no_grad()
+def polyak_update(target: nn.Module, source: nn.Module, polyak: float) -> None:
+    """theta_targ <- polyak * theta_targ + (1 - polyak) * theta."""
+    for p_t, p in zip(target.parameters(), source.parameters()):
+        p_t.mul_(polyak).add_(p, alpha=1.0 - polyak)
+
+
+class Agent:
+    """Base class: subclasses fill ``self.parts`` (name -> module or optimiser) and implement
+    ``act(obs, deterministic)`` on normalised observations and ``update(batch)``."""
+
+    parts: dict
+
+    def __init__(self, cfg: TrainConfig, spec: EnvSpec):
+        self.cfg, self.spec = cfg, spec
+        self.device = torch.device(cfg.device)
+        self.parts = {}
+
+    def state_dict(self, optimisers: bool = True) -> dict:
+        return {name: part.state_dict() for name, part in self.parts.items()
+                if optimisers or not isinstance(part, torch.optim.Optimizer)}
+
+    def load_state_dict(self, state: dict) -> None:
+        for name, part in self.parts.items():
+            if name in state:
+                part.load_state_dict(state[name])
+
+    @property
+    def actor(self) -> nn.Module:
+        return self.parts["actor"]
+
+
+def build_agent(cfg: TrainConfig, spec: EnvSpec) -> Agent:
+    if cfg.algo in ("td3", "ddpg"):
+        from .td3 import TD3
+        return TD3(cfg, spec)
+    if cfg.algo == "sac":
+        from .sac import SAC
+        return SAC(cfg, spec)
+    from .ppo import PPO
+    return PPO(cfg, spec)

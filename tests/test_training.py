@@ -1,0 +1,197 @@
+"""Training end to end on tiny budgets: run folders, resume, checkpoints, errors, determinism.
+
+Budgets are tiny so the suite stays fast; rewards are never pinned (they depend on MuJoCo's and
+gymnasium's releases), only the package's own bookkeeping and equalities between runs.
+"""
+import csv
+import json
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from popsan_lite.cli import main
+from popsan_lite.config import UsageError, make_config
+from popsan_lite.runs import load_checkpoint
+from popsan_lite.train import Run, load_policy, train
+
+TINY = dict(steps=600, start_steps=200, update_after=200, update_every=50, eval_every=300,
+            eval_episodes=1, hidden=(32, 32), num_envs=2, rollout_steps=150, epochs=2, batch_size=50)
+
+
+def tiny(algo, actor, env="Pendulum-v1", **kw):
+    return make_config(algo, actor, env, **{**TINY, **kw})
+
+
+def rows(run_dir):
+    with open(Path(run_dir) / "progress.csv") as f:
+        return [r[:4] for r in csv.reader(f)]  # every column but the wall time
+
+
+@pytest.mark.parametrize("algo", ["td3", "ddpg", "sac", "ppo"])
+@pytest.mark.parametrize("actor", ["popsan", "mlp"])
+def test_every_algorithm_and_actor_writes_a_valid_run_folder(algo, actor, tmp_path):
+    summary = train(tiny(algo, actor), tmp_path / "run", progress=False)
+    run = tmp_path / "run"
+    for name in ("config.json", "progress.csv", "checkpoint.pt", "policy.pt", "curve.png"):
+        assert (run / name).stat().st_size > 0, name
+    config = json.loads((run / "config.json").read_text())
+    assert config["algo"] == algo and config["actor"] == actor and config["hidden"] == [32, 32]
+    progress = rows(run)
+    assert progress[0] == ["step", "mean_return", "std_return", "episodes"]
+    assert [int(r[0]) for r in progress[1:]] == [300, 600]
+    assert summary["steps"] == 600 and summary["final_return"] == pytest.approx(float(progress[-1][1]), abs=1e-3)
+    ckpt = load_checkpoint(run / "checkpoint.pt")
+    assert ckpt["step"] == 600 and len(ckpt["progress"]) == 2
+
+
+def test_paper_defaults_per_algorithm_and_actor():
+    assert make_config("td3", "popsan", "Hopper-v5").encoding == "probabilistic"
+    assert make_config("td3", "popsan", "HalfCheetah-v5").encoding == "deterministic"
+    assert make_config("sac", "popsan", "Hopper-v5").encoding == "deterministic"
+    td3p, td3m = make_config("td3", "popsan"), make_config("td3", "mlp")
+    assert (td3p.actor_lr, td3m.actor_lr, td3p.critic_lr, td3p.policy_delay, td3p.twin_critics) == (1e-4, 1e-3, 1e-3, 2, True)
+    ddpg = make_config("ddpg", "mlp")
+    assert (ddpg.twin_critics, ddpg.target_noise, ddpg.policy_delay) == (False, 0.0, 1)
+    sac = make_config("sac", "popsan")
+    assert (sac.actor_lr, sac.log_std_lr, sac.alpha) == (1e-4, 1e-3, 0.2)
+    ppo_p, ppo_m = make_config("ppo", "popsan"), make_config("ppo", "mlp")
+    assert (ppo_p.actor_lr, ppo_m.actor_lr, ppo_m.critic_lr, ppo_p.log_std_init) == (5e-6, 1e-4, 1e-4, -0.5)
+    assert (ppo_p.num_envs, ppo_p.epochs, ppo_p.clip_ratio, ppo_p.ent_coef, ppo_p.gae_lambda) == (10, 25, 0.2, 0.001, 0.95)
+    assert make_config("td3", "popsan", actor_lr=3e-4).actor_lr == 3e-4
+
+
+def test_same_seed_same_progress(tmp_path):
+    for name in ("a", "b"):
+        train(tiny("td3", "popsan", encoding="probabilistic"), tmp_path / name, progress=False)
+    assert rows(tmp_path / "a") == rows(tmp_path / "b")
+    train(tiny("td3", "popsan", encoding="probabilistic", seed=1), tmp_path / "c", progress=False)
+    assert rows(tmp_path / "a") != rows(tmp_path / "c")
+
+
+class Crash(Exception):
+    pass
+
+
+@pytest.mark.parametrize("algo, actor, crash_at", [("td3", "popsan", 517), ("sac", "popsan", 451), ("ppo", "mlp", 500)])
+def test_resume_after_a_crash_equals_an_uninterrupted_run(algo, actor, crash_at, tmp_path, monkeypatch):
+    cfg = dict(steps=900, eval_every=300)
+    train(tiny(algo, actor, **cfg), tmp_path / "full", progress=False)
+
+    original = Run.advance
+
+    def advance(self, n=1):
+        original(self, n)
+        if self.step >= crash_at:
+            raise Crash
+    monkeypatch.setattr(Run, "advance", advance)
+    with pytest.raises(Crash):
+        train(tiny(algo, actor, **cfg), tmp_path / "cut", progress=False)
+    monkeypatch.setattr(Run, "advance", original)
+    assert len(rows(tmp_path / "cut")) == 2  # header + the evaluation at step 300
+    train(None, tmp_path / "cut", resume=True, progress=False)
+    assert rows(tmp_path / "cut") == rows(tmp_path / "full")
+
+
+def test_resume_after_kill_9(tmp_path):
+    args = [sys.executable, "-m", "popsan_lite", "train", "--algo", "td3", "--actor", "mlp", "--env",
+            "Pendulum-v1", "--steps", "1500", "--start-steps", "200", "--update-after", "200",
+            "--eval-every", "300", "--eval-episodes", "1", "--hidden", "32", "32", "--quiet"]
+    subprocess.run(args + ["--out", str(tmp_path / "full")], check=True, capture_output=True)
+    proc = subprocess.Popen(args + ["--out", str(tmp_path / "cut")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    progress = tmp_path / "cut" / "progress.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (progress.exists() and len(progress.read_text().splitlines()) >= 3):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done_before = len(rows(tmp_path / "cut")) - 1
+    assert 2 <= done_before < 5, done_before  # killed mid-run, after at least two evaluations
+    subprocess.run(args[:4] + ["--out", str(tmp_path / "cut"), "--resume", "--quiet"], check=True, capture_output=True)
+    assert rows(tmp_path / "cut") == rows(tmp_path / "full")
+
+
+def test_extending_a_finished_run(tmp_path):
+    train(tiny("td3", "mlp"), tmp_path / "run", progress=False)
+    summary = train(None, tmp_path / "run", resume=True, progress=False, steps=900)
+    assert summary["steps"] == 900 and [int(r[0]) for r in rows(tmp_path / "run")[1:]] == [300, 600, 900]
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac", "ppo"])
+def test_checkpoint_round_trip_gives_identical_actions(algo, tmp_path):
+    run = Run(tiny(algo, "popsan"), tmp_path / "run", progress=False)
+    run.evaluate_and_checkpoint({"replay": {}, "episodes": {}})
+    _, _, agent, normalizer = load_policy(tmp_path / "run")
+    obs = torch.randn(16, run.spec.obs_dim)
+    assert torch.equal(run.agent.act(run.normalizer(obs), deterministic=True),
+                       agent.act(normalizer(obs), deterministic=True))
+
+
+class Exploit:
+    def __reduce__(self):
+        return (os.system, (f"touch {MARKER}",))
+
+
+MARKER = Path("/tmp/popsan_lite_exploit_marker")
+
+
+def test_malicious_pickle_is_refused_not_executed(tmp_path):
+    MARKER.unlink(missing_ok=True)
+    bad = tmp_path / "run"
+    bad.mkdir()
+    with open(bad / "policy.pt", "wb") as f:
+        torch.save({"format": "popsan_lite/1", "agent": Exploit()}, f)
+    with pytest.raises(UsageError, match="refusing to load"):
+        load_policy(bad)
+    assert not MARKER.exists()
+    with open(bad / "checkpoint.pt", "wb") as f:
+        pickle.dump(Exploit(), f)
+    with pytest.raises(UsageError, match="refusing to load"):
+        load_checkpoint(bad / "checkpoint.pt")
+    assert not MARKER.exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["train", "--env", "NoSuchTask-v0"], "unknown environment id 'NoSuchTask-v0'"),
+    (["train", "--env", "CartPole-v1"], "Discrete action space"),
+    (["train", "--encoding", "poisson"], "--encoding must be deterministic or probabilistic"),
+    (["train", "--steps", "0"], "--steps must be at least 1"),
+    (["train", "--device", "cuda:0"] if not torch.cuda.is_available() else ["train", "--device", "tpu"], "--device"),
+    (["evaluate", "/nonexistent/run"], "holds no policy.pt"),
+])
+def test_cli_errors_are_one_clear_sentence(argv, message, tmp_path, capsys):
+    argv = argv + (["--out", str(tmp_path / "run"), "--quiet"] if argv[0] == "train" else [])
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and err.startswith("error: ")
+
+
+def test_existing_run_needs_resume(tmp_path, capsys):
+    train(tiny("td3", "mlp", steps=300), tmp_path / "run", progress=False)
+    assert main(["train", "--out", str(tmp_path / "run"), "--quiet"]) == 2
+    assert "pass --resume" in capsys.readouterr().err
+
+
+def test_missing_mujoco_is_reported(monkeypatch):
+    import gymnasium as gym
+    from gymnasium import error
+    from popsan_lite.envs import make_env
+
+    def fake_make(*args, **kwargs):
+        raise error.DependencyNotInstalled("No module named 'mujoco'")
+    monkeypatch.setattr(gym, "make", fake_make)
+    with pytest.raises(UsageError, match=r"needs MuJoCo.*pip install 'gymnasium\[mujoco\]'"):
+        make_env("Hopper-v5")
+
+
+def test_evaluate_command_prints_json(tmp_path, capsys):
+    train(tiny("td3", "popsan", steps=300), tmp_path / "run", progress=False)
+    assert main(["evaluate", str(tmp_path / "run"), "--episodes", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["episodes"] == 2 and set(out) >= {"mean_return", "std_return"}
