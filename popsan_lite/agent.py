@@ -21,6 +21,12 @@ def make_actor(cfg: TrainConfig, spec: EnvSpec, output: str = "tanh", act_limit:
     return MLPActor(spec.obs_dim, spec.act_dim, cfg.hidden, act_limit=limit, output=output)
 
 
+def adam(params, lr: float | None = None) -> torch.optim.Adam:
+    """Adam with the fused multi-tensor kernel (same update rule, far fewer small ops per step)."""
+    kwargs = {} if lr is None else {"lr": lr}
+    return torch.optim.Adam(params, fused=True, **kwargs)
+
+
 @torch.no_grad()
 def polyak_update(target: nn.Module, source: nn.Module, polyak: float) -> None:
     """theta_targ <- polyak * theta_targ + (1 - polyak) * theta."""

@@ -47,35 +47,34 @@ class SpikingMLPFunction(torch.autograd.Function):
     def forward(ctx, x, options, *params):
         d_c, d_v, v_th, _window, reset, _detach = options
         T, B = x.shape[0], x.shape[1]
-        inputs, volts, fired = [x], [], []
+        inputs, volts = [x], []
         o_in = x
         for k in range(len(params) // 2):
             W, b = params[2 * k], params[2 * k + 1]
             # Input current W o_t + b for every timestep in one matrix product.
             drive = torch.addmm(b, o_in.reshape(T * B, -1), W.t()).view(T, B, -1)
-            C = torch.empty_like(drive)
-            V = torch.empty_like(drive)
-            F = torch.empty(drive.shape, dtype=torch.bool, device=drive.device)
-            C[0] = drive[0]  # all state starts at zero
-            V[0] = drive[0]
-            torch.gt(V[0], v_th, out=F[0])
+            C, V, O = torch.empty_like(drive), torch.empty_like(drive), torch.empty_like(drive)
+            keep = torch.empty_like(drive[0])
+            d, c, v, o = drive.unbind(0), C.unbind(0), V.unbind(0), O.unbind(0)  # views, made once
+            c[0].copy_(d[0])  # all state starts at zero: c_1 = v_1 = W o_1 + b
+            v[0].copy_(d[0])
+            torch.gt(v[0], v_th, out=o[0])
+            # Float masks throughout: on the CPU, bool kernels (where, masked_fill) are ~20x slower.
             for t in range(1, T):
-                torch.add(drive[t], C[t - 1], alpha=d_c, out=C[t])  # c_t = d_c c_{t-1} + W o_t + b
-                v = torch.mul(V[t - 1], d_v, out=V[t])
+                torch.add(d[t], c[t - 1], alpha=d_c, out=c[t])  # c_t = d_c c_{t-1} + W o_t + b
                 if reset == "hard":  # v_t = d_v v_{t-1} (1 - o_{t-1}) + c_t
-                    v.masked_fill_(F[t - 1], 0.0)
+                    torch.le(v[t - 1], v_th, out=keep)  # 1 - o_{t-1}
+                    torch.addcmul(c[t], v[t - 1], keep, value=d_v, out=v[t])
                 else:  # v_t = d_v (v_{t-1} - V_th o_{t-1}) + c_t
-                    v.sub_(F[t - 1].to(v.dtype), alpha=d_v * v_th)
-                v.add_(C[t])
-                torch.gt(v, v_th, out=F[t])  # o_t = 1[v_t > V_th]
-            O = F.to(x.dtype)
+                    torch.add(v[t - 1], o[t - 1], alpha=-v_th, out=keep)
+                    torch.add(c[t], keep, alpha=d_v, out=v[t])
+                torch.gt(v[t], v_th, out=o[t])  # o_t = 1[v_t > V_th]
             volts.append(V)
-            fired.append(F)
             inputs.append(O)
             o_in = O
         ctx.options = options
         ctx.n_layers = len(volts)
-        ctx.save_for_backward(*inputs[:-1], *volts, *fired, *params)
+        ctx.save_for_backward(*inputs, *volts, *params)
         return tuple(inputs[1:])
 
     @staticmethod
@@ -83,31 +82,31 @@ class SpikingMLPFunction(torch.autograd.Function):
         d_c, d_v, v_th, window, reset, detach_reset = ctx.options
         K = ctx.n_layers
         saved = ctx.saved_tensors
-        inputs, volts, fired, params = saved[:K], saved[K:2 * K], saved[2 * K:3 * K], saved[3 * K:]
+        inputs, volts, params = saved[:K + 1], saved[K + 1:2 * K + 1], saved[2 * K + 1:]
         grads = [None] * len(params)
         g_o = grad_spikes[K - 1]
         g_o = torch.zeros_like(volts[K - 1]) if g_o is None else g_o
         g_x = None
         for k in reversed(range(K)):
-            V, F, W = volts[k], fired[k], params[2 * k]
+            V, O, W = volts[k], inputs[k + 1], params[2 * k]
             T, B = V.shape[0], V.shape[1]
-            z = ((V - v_th).abs_() < window).to(V.dtype)  # pseudo-gradient z(v_t), eq. 4
+            z = torch.lt((V - v_th).abs_(), window, out=torch.empty_like(V))  # z(v_t), eq. 4
             A = z * g_o
             if reset == "hard":
-                M = (~F).to(V.dtype).mul_(d_v)  # d_v (1 - o_t)
+                M = torch.sub(1.0, O).mul_(d_v)  # d_v (1 - o_t)
                 if not detach_reset:
                     M.sub_(z * V, alpha=d_v)  # o_t also enters v_{t+1} through the reset
             else:
                 M = torch.full_like(V, d_v)
                 if not detach_reset:
                     M.sub_(z, alpha=d_v * v_th)
-            G_v = torch.empty_like(V)
-            G_c = torch.empty_like(V)
-            G_v[T - 1] = A[T - 1]  # t = T: no gradient from the future
-            G_c[T - 1] = A[T - 1]
+            G_v, G_c = torch.empty_like(V), torch.empty_like(V)
+            a, m, gv, gc = A.unbind(0), M.unbind(0), G_v.unbind(0), G_c.unbind(0)
+            gv[T - 1].copy_(a[T - 1])  # t = T: no gradient from the future
+            gc[T - 1].copy_(a[T - 1])
             for t in range(T - 2, -1, -1):
-                torch.addcmul(A[t], M[t], G_v[t + 1], out=G_v[t])  # eq. 7, line 1
-                torch.add(G_v[t], G_c[t + 1], alpha=d_c, out=G_c[t])  # eq. 7, line 2 (corrected)
+                torch.addcmul(a[t], m[t], gv[t + 1], out=gv[t])  # eq. 7, line 1
+                torch.add(gv[t], gc[t + 1], alpha=d_c, out=gc[t])  # eq. 7, line 2 (corrected)
             flat_gc = G_c.view(T * B, -1)
             grads[2 * k] = flat_gc.t() @ inputs[k].reshape(T * B, -1)  # eq. 9
             grads[2 * k + 1] = flat_gc.sum(0)  # eq. 9

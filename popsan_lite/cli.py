@@ -92,7 +92,7 @@ def main(argv=None) -> int:
             return quickstart(args.out, threads=args.threads)
         elif args.command == "bench":
             from . import bench
-            result = bench.learn(args.out, quick=args.quick, only=args.only) if args.which == "learn" \
+            result = bench.learn(args.out, quick=args.quick, only=args.only, threads=args.threads) if args.which == "learn" \
                 else bench.speed(quick=args.quick)
             print(json.dumps(result, indent=2))
     except UsageError as exc:

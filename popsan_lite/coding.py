@@ -72,10 +72,9 @@ def deterministic_spikes(A: torch.Tensor, timesteps: int, eps: float = EPS) -> t
     out = A.new_empty((timesteps, *A.shape))
     v = torch.zeros_like(A)
     for t in range(timesteps):
-        v = v + A
-        fired = v > 1.0 - eps
-        out[t] = fired
-        v = v - fired.to(A.dtype) * (1.0 - eps)
+        v.add_(A)  # v += A
+        torch.gt(v, 1.0 - eps, out=out[t])  # spike when v > 1 - eps (float output: fast on the CPU)
+        v.sub_(out[t], alpha=1.0 - eps)  # v -= 1 - eps for the neurons that spiked
     return out
 
 

@@ -23,7 +23,7 @@ import math
 import numpy as np
 import torch
 
-from .agent import Agent, make_actor
+from .agent import Agent, adam, make_actor
 from .envs import EpisodeLog, make_env
 from .networks import VCritic
 
@@ -35,8 +35,8 @@ class PPO(Agent):
         self.actor_ = make_actor(cfg, spec).to(dev)
         self.log_std = torch.nn.Parameter(torch.full((spec.act_dim,), cfg.log_std_init, device=dev))
         self.critic = VCritic(spec.obs_dim, cfg.hidden).to(dev)
-        self.actor_opt = torch.optim.Adam([*self.actor_.parameters(), self.log_std], lr=cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.actor_opt = adam([*self.actor_.parameters(), self.log_std], cfg.actor_lr)
+        self.critic_opt = adam(self.critic.parameters(), cfg.critic_lr)
         self.parts = {"actor": self.actor_, "critic": self.critic,
                       "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
 

@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .agent import Agent, make_actor, polyak_update
+from .agent import Agent, adam, make_actor, polyak_update
 from .networks import QCritic, check_obs, mlp
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
@@ -77,8 +77,8 @@ class SAC(Agent):
         n_q = 2 if cfg.twin_critics else 1
         self.qs = nn.ModuleList(QCritic(spec.obs_dim, spec.act_dim, cfg.hidden) for _ in range(n_q)).to(dev)
         self.qs_targ = copy.deepcopy(self.qs).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor_.param_groups(cfg))
-        self.critic_opt = torch.optim.Adam(self.qs.parameters(), lr=cfg.critic_lr)
+        self.actor_opt = adam(self.actor_.param_groups(cfg))
+        self.critic_opt = adam(self.qs.parameters(), cfg.critic_lr)
         self.parts = {"actor": self.actor_, "critics": self.qs, "critics_targ": self.qs_targ,
                       "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
 

@@ -21,7 +21,7 @@ import copy
 import torch
 import torch.nn.functional as F
 
-from .agent import Agent, make_actor, polyak_update
+from .agent import Agent, adam, make_actor, polyak_update
 from .networks import QCritic
 
 
@@ -34,8 +34,8 @@ class TD3(Agent):
         n_q = 2 if cfg.twin_critics else 1
         self.qs = torch.nn.ModuleList(QCritic(spec.obs_dim, spec.act_dim, cfg.hidden) for _ in range(n_q)).to(dev)
         self.qs_targ = copy.deepcopy(self.qs).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor_.parameters(), lr=cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.qs.parameters(), lr=cfg.critic_lr)
+        self.actor_opt = adam(self.actor_.parameters(), cfg.actor_lr)
+        self.critic_opt = adam(self.qs.parameters(), cfg.critic_lr)
         self.n_updates = 0
         self.parts = {"actor": self.actor_, "actor_targ": self.actor_targ, "critics": self.qs,
                       "critics_targ": self.qs_targ, "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}

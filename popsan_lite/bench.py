@@ -1,0 +1,138 @@
+"""Benchmarks (``python -m popsan_lite bench {learn,speed}``): JSON on stdout, never tests.
+
+``learn``: every algorithm with both actors on small tasks, fixed budgets, against the levels
+the package promises (README "Benchmarks"). Runs are ordinary run folders under ``--out``; an
+interrupted benchmark continues where it stopped (each run resumes).
+
+``speed``: gradient updates, inferences and training steps per second of PopSAN against the
+deep actor, every figure measured in the same process at a fixed ``torch.set_num_threads``.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import torch
+
+from .config import make_config
+from .envs import EnvSpec
+
+# (algo, actor, env, steps, level, extra options). Off-policy: warm-up shortened to 1,000 random
+# steps for these small budgets; otherwise the paper's hyperparameters.
+SMALL = dict(start_steps=1_000, update_after=1_000, eval_every=2_000, eval_episodes=10)
+LEARN_CASES = [
+    *[(algo, actor, "InvertedPendulum-v5", 30_000, 950.0, SMALL)
+      for algo in ("td3", "ddpg", "sac") for actor in ("popsan", "mlp")],
+    *[(algo, actor, "Pendulum-v1", 20_000, -250.0, SMALL)
+      for algo in ("td3", "ddpg", "sac") for actor in ("popsan", "mlp")],
+    ("ppo", "mlp", "InvertedPendulum-v5", 200_000, 900.0, dict(eval_every=10_000)),
+    ("ppo", "popsan", "InvertedPendulum-v5", 200_000, 900.0, dict(eval_every=10_000)),
+    ("ppo", "popsan", "InvertedPendulum-v5", 200_000, 900.0, dict(eval_every=10_000, actor_lr=1e-4)),
+]
+
+
+def case_key(algo, actor, env, opts) -> str:
+    lr = f"-lr{opts['actor_lr']:g}" if "actor_lr" in opts else ""
+    return f"{algo}-{actor}-{env}{lr}"
+
+
+def learn(out="runs/bench", quick: bool = False, only=None, threads: int = 1) -> dict:
+    """Train every case (or those whose key starts with one of ``only``) and report the levels."""
+    from .train import train
+
+    out = Path(out)
+    results = {}
+    for algo, actor, env, steps, level, opts in LEARN_CASES:
+        key = case_key(algo, actor, env, opts)
+        if only and not any(key.startswith(o) for o in only):
+            continue
+        opts = dict(opts, threads=threads)
+        if quick:
+            steps = 1_000 if algo != "ppo" else 4_000
+            opts.update(eval_every=steps, eval_episodes=1, start_steps=200, update_after=200)
+        cfg = make_config(algo, actor, env, steps=steps, **opts)
+        run_dir = out / key
+        summary = train(None if (run_dir / "checkpoint.pt").exists() else cfg, run_dir,
+                        resume=(run_dir / "checkpoint.pt").exists(), steps=steps)
+        results[key] = {"budget_steps": steps, "final_return": round(summary["final_return"], 1),
+                        "best_return": round(summary["best_return"], 1), "level": level,
+                        "met": summary["best_return"] >= level, "wall_seconds": summary["wall_seconds"],
+                        "actor_lr": cfg.actor_lr}
+    return {"benchmark": "learn", "quick": quick, "threads": threads, "results": results}
+
+
+def _rate(fn, min_seconds: float, min_calls: int = 3) -> float:
+    """Calls per second of ``fn`` (after one warm-up call), timed for at least ``min_seconds``."""
+    fn()
+    n, start = 0, time.perf_counter()
+    while n < min_calls or time.perf_counter() - start < min_seconds:
+        fn()
+        n += 1
+    return n / (time.perf_counter() - start)
+
+
+def td3_update_flops(spec: EnvSpec, cfg, popsan: bool) -> float:
+    """Matrix-multiply FLOPs of one TD3 update (policy delay 2: half an actor step per update).
+
+    Counts 2*m*n*k per product: forward, and two products per layer in the backward.
+    """
+    b, h = cfg.batch_size, cfg.hidden
+    q_sizes = [spec.obs_dim + spec.act_dim, *h, 1]
+    q_fwd = sum(2 * b * i * o for i, o in zip(q_sizes[:-1], q_sizes[1:]))
+    if popsan:
+        a_sizes = [spec.obs_dim * cfg.in_pop, *h, spec.act_dim * cfg.out_pop]
+        rows = b * cfg.timesteps
+    else:
+        a_sizes, rows = [spec.obs_dim, *h, spec.act_dim], b
+    a_fwd = sum(2 * rows * i * o for i, o in zip(a_sizes[:-1], a_sizes[1:]))
+    critic_step = a_fwd + 2 * 2 * q_fwd + 2 * 3 * q_fwd  # target actor, 2 target critics, 2 critics fwd+bwd
+    actor_step = 3 * a_fwd + 3 * q_fwd  # actor fwd+bwd, critic fwd+bwd (to the action)
+    return critic_step + actor_step / cfg.policy_delay
+
+
+def speed(quick: bool = False, threads_list=(1, 2)) -> dict:
+    """Updates, inferences and training steps per second; PopSAN against the deep actor."""
+    from .td3 import TD3
+    from .train import train
+
+    seconds = 0.3 if quick else 3.0
+    spec = EnvSpec("HalfCheetah-v5", 17, 6, 1.0, 1000)  # HalfCheetah-v5 sizes
+    report = {"benchmark": "speed", "quick": quick, "sizes": "HalfCheetah-v5: 17x10 in, 256, 256, 6x10 out, T=5, batch 100",
+              "torch": torch.__version__, "by_threads": {}}
+    for threads in threads_list:
+        torch.set_num_threads(threads)
+        torch.manual_seed(0)
+        row = {}
+        a, b = torch.randn(100, 256), torch.randn(256, 256)
+        gemm = _rate(lambda: a @ b, seconds / 3, 50) * 2 * 100 * 256 * 256
+        row["gemm_gflops_100x256x256"] = round(gemm / 1e9, 1)
+        batch = {"obs": torch.randn(100, 17), "act": torch.rand(100, 6) * 2 - 1, "rew": torch.randn(100),
+                 "next_obs": torch.randn(100, 17), "done": torch.zeros(100)}
+        for actor, backward in (("popsan", "manual"), ("popsan", "autograd"), ("mlp", "manual")):
+            cfg = make_config("td3", actor, "HalfCheetah-v5", backward=backward)
+            agent = TD3(cfg, spec)
+            rate = _rate(lambda: agent.update(batch), seconds)
+            name = "popsan" if backward == "manual" else "popsan_reference"
+            name = "mlp" if actor == "mlp" else name
+            row[f"{name}_td3_updates_per_s"] = round(rate, 1)
+            if name != "popsan_reference":
+                ceiling = gemm / td3_update_flops(spec, cfg, actor == "popsan")
+                row[f"{name}_update_fraction_of_gemm_ceiling"] = round(rate / ceiling, 3)
+            one, many = torch.randn(1, 17), torch.randn(1000, 17)
+            with torch.no_grad():
+                row[f"{name}_single_inferences_per_s"] = round(_rate(lambda: agent.actor(one), seconds), 1)
+                row[f"{name}_batched_inferences_per_s_b1000"] = round(1000 * _rate(lambda: agent.actor(many), seconds), 1)
+        row["popsan_update_time_over_mlp"] = round(row["mlp_td3_updates_per_s"] / row["popsan_td3_updates_per_s"], 2)
+        row["popsan_fused_over_reference_updates"] = round(
+            row["popsan_td3_updates_per_s"] / row["popsan_reference_td3_updates_per_s"], 2)
+        for actor in ("popsan", "mlp"):
+            import tempfile
+            steps = 1_200 if quick else 4_000
+            cfg = make_config("td3", actor, "HalfCheetah-v5", steps=steps, start_steps=500, update_after=500,
+                              eval_every=steps, eval_episodes=1, max_ep_len=200, threads=threads)
+            with tempfile.TemporaryDirectory() as tmp:
+                start = time.perf_counter()
+                train(cfg, Path(tmp) / "run", progress=False)
+                row[f"{actor}_train_loop_steps_per_s"] = round(steps / (time.perf_counter() - start), 1)
+        report["by_threads"][str(threads)] = row
+    return report
