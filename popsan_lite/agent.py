@@ -6,7 +6,8 @@ from torch import nn
 
 from .config import TrainConfig
 from .envs import EnvSpec
-from .networks import MLPActor, PopSAN
+from .inference import NumpyPopSAN
+from .networks import MLPActor, PopSAN, check_obs
 
 
 def make_actor(cfg: TrainConfig, spec: EnvSpec, output: str = "tanh", act_limit: float | None = None) -> nn.Module:
@@ -44,6 +45,26 @@ class Agent:
         self.cfg, self.spec = cfg, spec
         self.device = torch.device(cfg.device)
         self.parts = {}
+        self.version = 0  # bumped whenever parameters change; invalidates the single-obs cache
+        self._single, self._single_version = None, -1
+
+    def single_obs_net(self, net: nn.Module, obs: torch.Tensor):
+        """The NumPy event-driven copy of PopSAN ``net`` for a one-observation batch on the CPU
+        (``inference.NumpyPopSAN``, rebuilt after every update), or None where it does not apply."""
+        if (obs.shape[0] != 1 or self.device.type != "cpu" or not isinstance(net, PopSAN)
+                or net.encoder.encoding != "deterministic" or net.snn.options["reset"] != "hard"):
+            return None
+        if self._single_version != self.version:
+            self._single, self._single_version = NumpyPopSAN(net), self.version
+        return self._single
+
+    def forward_single(self, net: nn.Module, obs: torch.Tensor) -> torch.Tensor:
+        """``net(obs)``, through the NumPy fast path when ``obs`` is a single CPU observation."""
+        fast = self.single_obs_net(net, obs)
+        if fast is None:
+            return net(obs)
+        check_obs(obs, net.obs_dim, "PopSAN")
+        return torch.from_numpy(fast(obs[0].numpy())).unsqueeze(0)
 
     def state_dict(self, optimisers: bool = True) -> dict:
         return {name: part.state_dict() for name, part in self.parts.items()
@@ -53,6 +74,7 @@ class Agent:
         for name, part in self.parts.items():
             if name in state:
                 part.load_state_dict(state[name])
+        self.version += 1
 
     @property
     def actor(self) -> nn.Module:

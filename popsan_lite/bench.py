@@ -16,6 +16,7 @@ import torch
 
 from .config import make_config
 from .envs import EnvSpec
+from .inference import NumpyPopSAN
 
 # (algo, actor, env, steps, level, extra options). Off-policy: warm-up shortened to 1,000 random
 # steps for these small budgets; otherwise the paper's hyperparameters.
@@ -120,8 +121,12 @@ def speed(quick: bool = False, threads_list=(1, 2)) -> dict:
                 row[f"{name}_update_fraction_of_gemm_ceiling"] = round(rate / ceiling, 3)
             one, many = torch.randn(1, 17), torch.randn(1000, 17)
             with torch.no_grad():
-                row[f"{name}_single_inferences_per_s"] = round(_rate(lambda: agent.actor(one), seconds), 1)
+                row[f"{name}_torch_single_inferences_per_s"] = round(_rate(lambda: agent.actor(one), seconds), 1)
                 row[f"{name}_batched_inferences_per_s_b1000"] = round(1000 * _rate(lambda: agent.actor(many), seconds), 1)
+            if name == "popsan":  # the deployment path for one observation (inference.NumpyPopSAN)
+                fast, o = NumpyPopSAN(agent.actor), one[0].numpy()
+                row["popsan_single_inferences_per_s"] = round(_rate(lambda: fast(o), seconds), 1)
+        row["mlp_single_inferences_per_s"] = row["mlp_torch_single_inferences_per_s"]
         row["popsan_update_time_over_mlp"] = round(row["mlp_td3_updates_per_s"] / row["popsan_td3_updates_per_s"], 2)
         row["popsan_fused_over_reference_updates"] = round(
             row["popsan_td3_updates_per_s"] / row["popsan_reference_td3_updates_per_s"], 2)

@@ -54,7 +54,7 @@ class PPO(Agent):
 
     @torch.no_grad()
     def act(self, obs, deterministic: bool = False):
-        mean = self.actor_(obs)
+        mean = self.forward_single(self.actor_, obs) if deterministic else self.actor_(obs)
         return mean if deterministic else mean + self.log_std.exp() * torch.randn_like(mean)
 
     def update(self, batch: dict) -> dict:
@@ -81,6 +81,7 @@ class PPO(Agent):
                 self.actor_opt.step()
                 self.critic_opt.step()
                 stats.append((pi_loss.item(), v_loss.item()))
+        self.version += 1
         pi, v = np.mean(stats, axis=0)
         return {"actor_loss": float(pi), "critic_loss": float(v), "entropy": float(entropy.item())}
 

@@ -84,6 +84,8 @@ class SAC(Agent):
 
     @torch.no_grad()
     def act(self, obs, deterministic: bool = False):
+        if deterministic and self.actor_.spiking:  # limit * tanh(mean), single obs via NumPy
+            return self.spec.act_limit * torch.tanh(self.forward_single(self.actor_.mean_net, obs))
         return self.actor_(obs, deterministic=deterministic, with_logprob=False)[0]
 
     def update(self, batch):
@@ -107,4 +109,5 @@ class SAC(Agent):
         self.actor_opt.step()
         self.qs.requires_grad_(True)
         polyak_update(self.qs_targ, self.qs, cfg.polyak)
+        self.version += 1
         return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}

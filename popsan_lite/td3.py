@@ -42,7 +42,7 @@ class TD3(Agent):
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
-        a = self.actor_(obs)
+        a = self.forward_single(self.actor_, obs)
         if not deterministic:
             a = (a + self.cfg.act_noise * torch.randn_like(a)).clamp(-self.spec.act_limit, self.spec.act_limit)
         return a
@@ -62,6 +62,7 @@ class TD3(Agent):
         critic_loss.backward()
         self.critic_opt.step()
         self.n_updates += 1
+        self.version += 1
         info = {"critic_loss": critic_loss.item()}
         if self.n_updates % cfg.policy_delay == 0:
             self.qs.requires_grad_(False)  # the actor step must not touch the critics

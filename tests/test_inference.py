@@ -1,0 +1,57 @@
+"""The NumPy single-observation path gives PopSAN's spike trains and actions."""
+import numpy as np
+import pytest
+import torch
+
+from popsan_lite import PopSAN
+from popsan_lite.config import make_config
+from popsan_lite.envs import EnvSpec
+from popsan_lite.inference import NumpyPopSAN
+from popsan_lite.td3 import TD3
+
+
+@pytest.mark.parametrize("seed, sizes", [(0, (17, 6, (256, 256))), (1, (3, 1, (64, 32))), (2, (11, 3, (128, 128)))])
+def test_numpy_path_matches_popsan(seed, sizes):
+    obs_dim, act_dim, hidden = sizes
+    torch.manual_seed(seed)
+    net = PopSAN(obs_dim, act_dim, hidden=hidden, act_limit=2.0)
+    with torch.no_grad():  # a trained-looking net: perturb every parameter
+        for p in net.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    fast = NumpyPopSAN(net)
+    obs = torch.randn(300, obs_dim) * 1.5
+    with torch.no_grad():
+        actions, spikes = net(obs, return_spikes=True)
+    keys = ["input", *[f"layer{k + 1}" for k in range(len(hidden) + 1)]]
+    for i in range(len(obs)):
+        trains = fast.spikes(obs[i].numpy())
+        for key, train in zip(keys, trains):
+            assert np.array_equal(train, spikes[key][:, i].numpy()), (i, key)
+        assert np.allclose(fast(obs[i].numpy()), actions[i].numpy(), atol=1e-6)
+
+
+def test_raw_output_and_refusals():
+    torch.manual_seed(0)
+    raw = PopSAN(4, 2, output="none")
+    with torch.no_grad():
+        assert np.allclose(NumpyPopSAN(raw)(np.zeros(4, np.float32)), raw(torch.zeros(1, 4))[0].numpy(), atol=1e-6)
+    with pytest.raises(ValueError, match="deterministic encoding only"):
+        NumpyPopSAN(PopSAN(4, 2, encoding="probabilistic"))
+    with pytest.raises(ValueError, match="hard reset"):
+        NumpyPopSAN(PopSAN(4, 2, reset="soft"))
+
+
+def test_agent_uses_the_fast_path_and_refreshes_it_after_updates():
+    torch.manual_seed(0)
+    spec = EnvSpec("Pendulum-v1", 3, 1, 2.0, 200)
+    agent = TD3(make_config("td3", "popsan", hidden=(32, 32)), spec)
+    s = torch.randn(1, 3)
+    assert agent.single_obs_net(agent.actor, s) is not None
+    assert torch.allclose(agent.act(s, deterministic=True), agent.actor(s), atol=1e-6)
+    batch = {"obs": torch.randn(8, 3), "act": torch.rand(8, 1), "rew": torch.randn(8),
+             "next_obs": torch.randn(8, 3), "done": torch.zeros(8)}
+    agent.update(batch)
+    agent.update(batch)  # policy delay 2: the actor changed
+    assert torch.allclose(agent.act(s, deterministic=True), agent.actor(s), atol=1e-6)
+    with pytest.raises(ValueError, match="NaN"):
+        agent.act(torch.tensor([[0.0, float("nan"), 0.0]]), deterministic=True)
