@@ -32,9 +32,13 @@ import torch
 class SpikingMLPFunction(torch.autograd.Function):
     """Forward of all LIF layers over all timesteps, with the closed-form BPTT as backward.
 
-    ``apply(x, options, W_1, b_1, ..., W_K, b_K)`` with input spikes ``x`` of shape (T, B, N_0)
-    and ``options = (d_c, d_v, v_th, window, reset, detach_reset)``. Returns a tuple of the spike
-    trains of every layer, each (T, B, N_k); the last one feeds the decoder.
+    ``apply(x, stim, options, W_1, b_1, ..., W_K, b_K)`` with input spikes ``x`` of shape
+    (T, B, N_0) and ``options = (d_c, d_v, v_th, window, reset, detach_reset)``. Returns a tuple
+    of the spike trains of every layer, each (T, B, N_k); the last one feeds the decoder.
+
+    ``stim`` (B, N_0) or None: the encoder's stimulation A when ``x`` are its spikes. Then the
+    straight-through gradient of supplementary Sec. 1, ``dL/dA = sum_t dL/do_t^(0)``, is formed
+    inside: ``sum_t W^T g_c_t = W^T (sum_t g_c_t)``, one product instead of T.
 
     Implementation notes. The backward folds every case into one recursion per layer,
     ``g_v_t = A_t + M_t * g_v_{t+1}`` with ``A = z(v) * g_o`` and
@@ -44,7 +48,7 @@ class SpikingMLPFunction(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, x, options, *params):
+    def forward(ctx, x, stim, options, *params):
         d_c, d_v, v_th, _window, reset, _detach = options
         T, B = x.shape[0], x.shape[1]
         inputs, volts = [x], []
@@ -86,7 +90,7 @@ class SpikingMLPFunction(torch.autograd.Function):
         grads = [None] * len(params)
         g_o = grad_spikes[K - 1]
         g_o = torch.zeros_like(volts[K - 1]) if g_o is None else g_o
-        g_x = None
+        g_x = g_stim = None
         for k in reversed(range(K)):
             V, O, W = volts[k], inputs[k + 1], params[2 * k]
             T, B = V.shape[0], V.shape[1]
@@ -117,12 +121,16 @@ class SpikingMLPFunction(torch.autograd.Function):
                     g_o = g_prev if extra is None else g_prev.add_(extra)
                 else:
                     g_x = g_prev
-        return (g_x, None, *grads)
+            elif ctx.needs_input_grad[1]:  # straight-through to the encoder's stimulation A
+                g_stim = G_c.sum(0) @ W
+        return (g_x, g_stim, None, *grads)
 
 
 def spiking_mlp(x: torch.Tensor, weights, biases, d_c: float, d_v: float, v_th: float,
-                window: float, reset: str = "hard", detach_reset: bool = True):
-    """Run the fused spiking MLP; returns the spike trains of every layer (each (T, B, N_k))."""
+                window: float, reset: str = "hard", detach_reset: bool = True, stim=None):
+    """Run the fused spiking MLP; returns the spike trains of every layer (each (T, B, N_k)).
+
+    Pass the encoder's stimulation as ``stim`` to get the straight-through gradient into it."""
     params = [p for pair in zip(weights, biases) for p in pair]
     options = (d_c, d_v, v_th, window, reset, detach_reset)
-    return SpikingMLPFunction.apply(x, options, *params)
+    return SpikingMLPFunction.apply(x, stim, options, *params)

@@ -119,13 +119,19 @@ class PopulationEncoder(nn.Module):
             return GaussianStimulation.apply(s.unsqueeze(-1), self.mu, self.sigma)
         return torch.exp(-0.5 * ((s.unsqueeze(-1) - self.mu) / self.sigma) ** 2)
 
-    def forward(self, s: torch.Tensor, timesteps: int) -> torch.Tensor:
-        A = self.stimulation(s).flatten(1)  # (B, obs_dim * pop)
+    def encode(self, s: torch.Tensor, timesteps: int):
+        """(spikes (T, B, obs_dim * pop) without gradient, stimulation A (B, obs_dim * pop))."""
+        A = self.stimulation(s).flatten(1)
         with torch.no_grad():
             if self.encoding == "deterministic":
                 spikes = deterministic_spikes(A, timesteps, self.eps)
             else:
                 spikes = probabilistic_spikes(A, timesteps)
+        return spikes, A
+
+    def forward(self, s: torch.Tensor, timesteps: int) -> torch.Tensor:
+        """Spikes that carry the straight-through gradient to A (and so to mu and sigma)."""
+        spikes, A = self.encode(s, timesteps)
         return StraightThrough.apply(A, spikes) if A.requires_grad else spikes
 
 

@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 from . import bptt
-from .coding import PopulationDecoder, PopulationEncoder
+from .coding import PopulationDecoder, PopulationEncoder, StraightThrough
 from .neurons import D_C, D_V, V_TH, WINDOW, LIFLayer
 
 BACKWARDS = ("manual", "autograd")
@@ -55,10 +55,15 @@ class SpikingMLP(nn.Module):
         self.options = dict(d_c=d_c, d_v=d_v, v_th=v_th, window=window, reset=reset,
                             detach_reset=detach_reset)
 
-    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+    def forward(self, x: torch.Tensor, stim: torch.Tensor | None = None) -> list[torch.Tensor]:
+        """Spike trains of every layer for input spikes ``x``; with ``stim`` (the encoder's A),
+        ``x`` passes the straight-through gradient to it (supplementary Sec. 1)."""
         if self.backward_mode == "manual":
             return list(bptt.spiking_mlp(x, [l.fc.weight for l in self.layers],
-                                         [l.fc.bias for l in self.layers], **self.options))
+                                         [l.fc.bias for l in self.layers], **self.options,
+                                         stim=stim if stim is not None and stim.requires_grad else None))
+        if stim is not None and stim.requires_grad:
+            x = StraightThrough.apply(stim, x)
         return self.reference_forward(x)
 
     def reference_forward(self, x: torch.Tensor) -> list[torch.Tensor]:
@@ -105,8 +110,8 @@ class PopSAN(nn.Module):
 
     def forward(self, obs: torch.Tensor, return_spikes: bool = False):
         obs = check_obs(obs, self.obs_dim, "PopSAN")
-        x = self.encoder(obs, self.timesteps)
-        trains = self.snn(x)
+        x, A = self.encoder.encode(obs, self.timesteps)
+        trains = self.snn(x, stim=A)
         a = self.decoder(trains[-1].mean(0))  # fr = spike count / T
         if self.output == "tanh":
             a = self.act_limit * torch.tanh(a)
