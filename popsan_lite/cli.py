@@ -58,6 +58,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/quickstart")
     p.add_argument("--threads", type=int, default=2)
 
+    p = sub.add_parser("loihi", help="float vs simulated-Loihi returns of a PopSAN run on the same episodes (JSON)")
+    p.add_argument("run_dir")
+    p.add_argument("--episodes", type=int, default=10)
+    for flag, text in (("quantize", "8-bit weights and integer threshold"), ("integer-decay", "12-bit multiply-and-shift decays"),
+                       ("bit-widths", "24-bit current and voltage"), ("delays", "one step of delay per layer"),
+                       ("integer-encoder", "int(A*100) integer encoder"), ("stagger", "start each layer one step later")):
+        p.add_argument(f"--{flag}", action=argparse.BooleanOptionalAction, default=True, help=f"simulate {text}")
+
+    p = sub.add_parser("energy", help="Table-3-style energy per inference: the paper's measurements and modelled rows")
+    p.add_argument("run_dir")
+    p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--json", action="store_true", help="print the full report as JSON instead of the table")
+
+    p = sub.add_parser("export-nir", help="write a PopSAN run's spiking layers as a NIR graph")
+    p.add_argument("run_dir")
+    p.add_argument("out")
+
     p = sub.add_parser("bench", help="benchmarks (print JSON): learn, speed")
     p.add_argument("which", choices=("learn", "speed"))
     p.add_argument("--out", default="runs/bench")
@@ -90,6 +107,23 @@ def main(argv=None) -> int:
         elif args.command == "quickstart":
             from .quickstart import quickstart
             return quickstart(args.out, threads=args.threads)
+        elif args.command in ("loihi", "energy") and args.episodes < 1:
+            raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
+        elif args.command == "loihi":
+            from .loihi import LoihiOptions, loihi_report
+            opts = LoihiOptions(args.quantize, args.integer_decay, args.bit_widths, args.delays,
+                                args.integer_encoder, args.stagger)
+            print(json.dumps(loihi_report(args.run_dir, args.episodes, opts), indent=2))
+        elif args.command == "energy":
+            from .energy import energy_report, format_table
+            report = energy_report(args.run_dir, args.episodes)
+            print(json.dumps(report, indent=2) if args.json else format_table(report) + "\n\n" + report["what_the_model_can_and_cannot_say"])
+        elif args.command == "export-nir":
+            from .nir_export import export_nir
+            from .train import load_popsan
+            _, _, net, _, _ = load_popsan(args.run_dir)
+            print(json.dumps({"written": str(export_nir(net, args.out)), "layers": len(net.snn.layers),
+                              "host": "population encoder and decoder stay on the host (graph metadata 'popsan_lite')"}))
         elif args.command == "bench":
             from . import bench
             result = bench.learn(args.out, quick=args.quick, only=args.only, threads=args.threads) if args.which == "learn" \

@@ -249,3 +249,17 @@ def evaluate_run(run_dir, episodes: int = 10, seed: int | None = None) -> dict:
     env.close()
     return {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "actor": cfg.actor, "episodes": episodes,
             "mean_return": float(returns.mean()), "std_return": float(returns.std())}
+
+
+def load_popsan(run_dir):
+    """(config, spec, PopSAN, normaliser, post) of a run whose actor is PopSAN.
+
+    ``post`` maps PopSAN's output to the deterministic action: identity for TD3, DDPG and PPO,
+    ``limit * tanh`` for SAC (whose PopSAN gives the raw Gaussian mean)."""
+    cfg, spec, agent, normalizer = load_policy(run_dir)
+    if cfg.actor != "popsan":
+        raise UsageError(f"{run_dir} was trained with --actor {cfg.actor}; this command needs a PopSAN run "
+                         "(train with --actor popsan)")
+    if cfg.algo == "sac":
+        return cfg, spec, agent.actor.mean_net, normalizer, lambda a: spec.act_limit * np.tanh(a)
+    return cfg, spec, agent.actor, normalizer, lambda a: a

@@ -1,0 +1,296 @@
+"""Simulated Loihi deployment of a trained PopSAN (paper Sec. 2.4; Table 2 rows "(5, H, Loihi)").
+
+Mapping (the reference code's, DESIGN.md section 6), per LIF layer:
+
+    scale = 255 / max(|W|, |b|);   W_q = trunc(clip(W * scale, -255, 255));   b_q likewise
+    threshold_q = trunc(V_th * scale)
+
+W_q is carried on two 8-bit connections, excitatory (W_q > 0) and inhibitory (W_q < 0); the bias
+enters the current through a bias neuron that spikes at every step. Decays are 12-bit: Loihi
+stores the fraction *lost* per step, du = 4096 (1 - d_c) = 2048 and dv = 4096 (1 - d_v) = 1024
+(on Loihi 1 the current's register holds du - 1, an offset bit adds the 1).
+
+Chip arithmetic, per compartment and step (as in Intel's bit-accurate Lava model of Loihi):
+
+    u <- sign(u) * ((|u| * (4096 - du)) >> 12) + (input << 6)    24-bit, wraps on overflow
+    v <- sign(v) * ((|v| * (4096 - dv)) >> 12) + u               24-bit, saturates
+    spike if v > (threshold_q << 6);  then v <- 0
+
+i.e. decay by multiply-and-shift truncating toward zero, synaptic input and threshold shifted
+left by 6 bits. The Gaussian stimulation A is computed on the host and sent as int(A * 100); the
+embedded x86 core runs the encoder IF neurons in integers (v += a; spike if v > 99; v -= 100);
+the host decodes the output spike counts (float).
+
+Pipelining: on Loihi a spike reaches the next layer one step later. Layer k (1-based) is started
+at chip step k, one step after the layer before; an inference runs T + K steps and the output is
+counted over the shifted window [K, K + T). Each layer then sees exactly the inputs it would see
+without delays, so the pipelined counts equal the undelayed integer run (a test checks it).
+
+``LoihiOptions`` switches every effect off on its own; with all of them off the simulator is the
+float PopSAN (the tests check identical spike trains on representable weights). ``stagger=False``
+starts every layer at step 0 (the bias then charges layers before their input arrives), to show
+why the paper started each layer one step later.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .networks import PopSAN
+
+DECAY_UNITY, DECAY_SHIFT = 4096, 12  # 12-bit decays
+MSB_SHIFT = 6  # synaptic input and threshold are left-shifted by 6 bits
+UV_LIMIT = 2 ** 23  # u and v are 24-bit signed
+WEIGHT_MAX = 255  # 8-bit weight magnitude; the sign is the connection (excitatory / inhibitory)
+ENC_SCALE, ENC_THRESHOLD = 100, 99  # host sends int(A * 100); embedded-core threshold
+
+
+@dataclass
+class LoihiOptions:
+    quantize: bool = True  # per-layer scale, 8-bit integer weights and bias, integer threshold
+    integer_decay: bool = True  # 12-bit decays by multiply-and-shift, truncating toward zero
+    bit_widths: bool = True  # 24-bit current (wraps) and voltage (saturates)
+    delays: bool = True  # one step of synaptic delay per layer, pipelined
+    integer_encoder: bool = True  # int(A * 100) from the host, integer IF encoder, threshold 99
+    stagger: bool = True  # with delays: start each layer one step after the one before
+
+    @classmethod
+    def float_reference(cls) -> "LoihiOptions":
+        return cls(False, False, False, False, False)
+
+
+@dataclass
+class MappedLayer:
+    """One LIF layer as it sits on the chip (integers when quantised)."""
+
+    w_exc: np.ndarray  # (out, in) >= 0
+    w_inh: np.ndarray  # (out, in) <= 0
+    bias: np.ndarray  # (out,), weight of the bias neuron's connection
+    threshold: float
+    scale: float
+
+    @property
+    def weight(self) -> np.ndarray:
+        return self.w_exc + self.w_inh
+
+
+def map_layer(W: np.ndarray, b: np.ndarray, v_th: float) -> MappedLayer:
+    """The reference mapping: per-layer scale to 8 bits, truncation, integer threshold."""
+    scale = WEIGHT_MAX / max(np.abs(W).max(), np.abs(b).max())
+    q = np.trunc(np.clip(W * scale, -WEIGHT_MAX, WEIGHT_MAX)).astype(np.int64)
+    bq = np.trunc(np.clip(b * scale, -WEIGHT_MAX, WEIGHT_MAX)).astype(np.int64)
+    return MappedLayer(np.maximum(q, 0), np.minimum(q, 0), bq, float(np.trunc(v_th * scale)), float(scale))
+
+
+def integer_decay(x: np.ndarray, d: int) -> np.ndarray:
+    """x * (4096 - d) / 4096 by multiply and shift, truncated toward zero (Loihi's decay)."""
+    y = x * (DECAY_UNITY - d)
+    return np.sign(y) * (np.abs(y) >> DECAY_SHIFT)
+
+
+@dataclass
+class Counters:
+    """Operation counts, summed over the inferences run (see ``energy.py``)."""
+
+    inferences: int = 0
+    synaptic_ops: int = 0  # every spike times its fan-out, bias-neuron spikes included
+    neuron_updates_active: int = 0  # compartment updates in a step where the neuron spiked
+    neuron_updates_inactive: int = 0
+    spikes: int = 0  # spike messages sent on the chip (encoder, bias and LIF neurons)
+    current_wraps: int = 0  # 24-bit overflows of u (wrapped)
+    voltage_saturations: int = 0  # 24-bit overflows of v (saturated)
+    per_layer_spikes: list = field(default_factory=list)
+
+    def per_inference(self) -> dict:
+        n = max(self.inferences, 1)
+        return {"synaptic_ops": self.synaptic_ops / n, "neuron_updates_active": self.neuron_updates_active / n,
+                "neuron_updates_inactive": self.neuron_updates_inactive / n, "spikes": self.spikes / n,
+                "current_wraps": self.current_wraps, "voltage_saturations": self.voltage_saturations}
+
+
+class LoihiPopSAN:
+    """Map ``net`` to Loihi and simulate it: ``sim(s) -> actions`` for normalised observations
+    (B, obs_dim) or (obs_dim,), like ``net(s)``. ``sim.run(s)`` also returns the spike trains."""
+
+    def __init__(self, net: PopSAN, options: LoihiOptions | None = None, seed: int = 0):
+        self.opt = options or LoihiOptions()
+        opts = net.snn.options
+        if opts["reset"] != "hard":
+            raise ValueError("the Loihi mapping implements PopSAN's hard reset only")
+        f64 = lambda t: t.detach().cpu().double().numpy()  # noqa: E731
+        self.T, self.obs_dim = net.timesteps, net.obs_dim
+        self.mu, self.sigma, self.eps = f64(net.encoder.mu), f64(net.encoder.sigma), net.encoder.eps
+        self.probabilistic = net.encoder.encoding == "probabilistic"
+        self.rng = np.random.default_rng(seed)
+        self.d_c, self.d_v, self.v_th = opts["d_c"], opts["d_v"], opts["v_th"]
+        self.du = round(DECAY_UNITY * (1 - self.d_c))  # 2048
+        self.dv = round(DECAY_UNITY * (1 - self.d_v))  # 1024
+        self.layers = []
+        for layer in net.snn.layers:
+            W, b = f64(layer.fc.weight), f64(layer.fc.bias)
+            if self.opt.quantize:
+                self.layers.append(map_layer(W, b, self.v_th))
+            else:
+                self.layers.append(MappedLayer(np.maximum(W, 0), np.minimum(W, 0), b, self.v_th, 1.0))
+        self.dec_w, self.dec_b = f64(net.decoder.weight), f64(net.decoder.bias)
+        self.act_dim, self.out_pop = net.decoder.act_dim, net.decoder.pop
+        self.output, self.act_limit = net.output, net.act_limit
+        self.counters = Counters(per_layer_spikes=[0] * (len(self.layers) + 1))
+
+    # -- host and embedded core --------------------------------------------------------------
+    def encode(self, s: np.ndarray) -> np.ndarray:
+        """Encoder spikes (T, B, N_in): Gaussian on the host, IF neurons on the embedded core."""
+        A = np.exp(-0.5 * ((s[:, :, None] - self.mu) / self.sigma) ** 2).reshape(s.shape[0], -1)
+        out = np.zeros((self.T, *A.shape))
+        if self.opt.integer_encoder:
+            a = np.trunc(A * ENC_SCALE).astype(np.int64)
+            if self.probabilistic:
+                return (self.rng.integers(0, ENC_SCALE, size=out.shape) < a).astype(float)
+            v = np.zeros_like(a)
+            for t in range(self.T):
+                v += a
+                out[t] = v > ENC_THRESHOLD
+                v -= ENC_SCALE * out[t].astype(np.int64)
+            return out
+        if self.probabilistic:
+            return (self.rng.random(out.shape) < A).astype(float)
+        v = np.zeros_like(A)
+        for t in range(self.T):  # paper eq. 2 in float
+            v = v + A
+            out[t] = v > 1.0 - self.eps
+            v = v - out[t] * (1.0 - self.eps)
+        return out
+
+    # -- one compartment update --------------------------------------------------------------
+    def _step(self, layer: MappedLayer, state, x: np.ndarray):
+        u, v = state
+        if self.opt.quantize:
+            inp = (x.astype(np.int64) @ layer.weight.T + layer.bias) << MSB_SHIFT
+            thr = int(layer.threshold) << MSB_SHIFT
+        else:
+            inp, thr = x @ layer.weight.T + layer.bias, layer.threshold
+        exact_ints = self.opt.quantize and self.opt.integer_decay
+        u = (integer_decay(u, self.du) if exact_ints else u * self.d_c) + inp
+        if self.opt.bit_widths:
+            over = (u >= UV_LIMIT) | (u < -UV_LIMIT)
+            if over.any():
+                self.counters.current_wraps += int(over.sum())
+                u = np.where(u >= UV_LIMIT, u - 2 * UV_LIMIT, np.where(u < -UV_LIMIT, u + 2 * UV_LIMIT, u))
+        v = (integer_decay(v, self.dv) if exact_ints else v * self.d_v) + u
+        if self.opt.bit_widths:
+            over = np.abs(v) > UV_LIMIT - 1
+            if over.any():
+                self.counters.voltage_saturations += int(over.sum())
+                v = np.clip(v, -(UV_LIMIT - 1), UV_LIMIT - 1)
+        o = v > thr
+        v = np.where(o, 0, v)
+        return (u, v), o.astype(float)
+
+    def _zero_state(self, batch: int, n: int):
+        dtype = np.int64 if (self.opt.quantize and self.opt.integer_decay) else float
+        return np.zeros((batch, n), dtype=dtype), np.zeros((batch, n), dtype=dtype)
+
+    def _count(self, k: int, x: np.ndarray, o: np.ndarray, fan_out: int) -> None:
+        c = self.counters
+        in_spikes = int(x.sum())
+        c.synaptic_ops += (in_spikes + x.shape[0]) * fan_out  # input spikes and the bias neuron
+        c.spikes += x.shape[0]  # the bias neuron's spike
+        fired = int(o.sum())
+        c.neuron_updates_active += fired
+        c.neuron_updates_inactive += o.size - fired
+        c.per_layer_spikes[k + 1] += fired
+
+    # -- the chip ------------------------------------------------------------------------
+    def run(self, s) -> dict:
+        """Simulate one inference per observation; returns actions, counts and spike trains."""
+        s = np.asarray(s, dtype=float).reshape(-1, self.obs_dim)
+        B, T, K = s.shape[0], self.T, len(self.layers)
+        x_enc = self.encode(s)
+        self.counters.spikes += int(x_enc.sum())
+        self.counters.per_layer_spikes[0] += int(x_enc.sum())
+        states = [self._zero_state(B, l.bias.size) for l in self.layers]
+        trains = [np.zeros((T, B, l.bias.size)) for l in self.layers]
+        if not self.opt.delays:  # spikes reach the next layer in the same step (the GPU model)
+            for t in range(T):
+                x = x_enc[t]
+                for k, layer in enumerate(self.layers):
+                    states[k], x = self._step(layer, states[k], x)
+                    self._count(k, trains[k - 1][t] if k else x_enc[t], x, layer.bias.size)
+                    trains[k][t] = x
+        else:  # chip time: every spike is delivered one step later through a buffer
+            sent = [np.zeros((B, x_enc.shape[2]))] + [np.zeros((B, l.bias.size)) for l in self.layers]
+            for tau in range(T + K):
+                arriving = sent  # what each layer receives now: last step's spikes
+                sent = [x_enc[tau] if tau < T else np.zeros_like(x_enc[0])]
+                for k, layer in enumerate(self.layers):
+                    start = k + 1 if self.opt.stagger else 0
+                    t_local = tau - start
+                    if 0 <= tau - start < (T if self.opt.stagger else T + K):
+                        states[k], o = self._step(layer, states[k], arriving[k])
+                        self._count(k, arriving[k], o, layer.bias.size)
+                    else:
+                        o = np.zeros((B, layer.bias.size))
+                    window = tau - (K if not self.opt.stagger else start)
+                    if 0 <= (t_local if self.opt.stagger else window) < T:
+                        trains[k][t_local if self.opt.stagger else window] = o
+                    sent.append(o)
+        self.counters.inferences += B
+        counts = trains[-1].sum(0)
+        a = (counts / T).reshape(B, self.act_dim, self.out_pop)
+        a = (a * self.dec_w).sum(-1) + self.dec_b  # decoded on the host, full precision
+        if self.output == "tanh":
+            a = self.act_limit * np.tanh(a)
+        return {"actions": a, "counts": counts, "input": x_enc, "layers": trains}
+
+    def __call__(self, s) -> np.ndarray:
+        return self.run(s)["actions"]
+
+    def inferences_per_second(self, s, seconds: float = 1.0) -> float:
+        """This simulator's speed on this machine (one observation per inference)."""
+        s = np.asarray(s, dtype=float).reshape(1, -1)
+        self(s)
+        n, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            self(s)
+            n += 1
+        return n / (time.perf_counter() - start)
+
+
+def loihi_report(run_dir, episodes: int = 10, options: LoihiOptions | None = None) -> dict:
+    """Float PopSAN vs simulated Loihi on the same evaluation episodes (paper Table 2, rows 1-2)."""
+    import torch
+
+    from .envs import make_env
+    from .runs import evaluate
+    from .train import load_popsan
+
+    cfg, spec, net, normalizer, post = load_popsan(run_dir)
+    sim = LoihiPopSAN(net, options, seed=cfg.seed)
+    env = make_env(cfg.env, cfg.max_ep_len)
+
+    def normalise(obs):
+        s = torch.as_tensor(np.asarray(obs), dtype=torch.float32).unsqueeze(0)
+        return normalizer(s) if cfg.normalize_obs else s
+
+    def act_float(obs):
+        with torch.no_grad():
+            return post(net(normalise(obs))[0].numpy())
+
+    def act_loihi(obs):
+        return post(sim(normalise(obs)[0].numpy())[0]).astype(np.float32)
+
+    torch.manual_seed(cfg.seed)
+    float_returns = evaluate(act_float, env, episodes, cfg.seed)
+    loihi_returns = evaluate(act_loihi, env, episodes, cfg.seed)
+    obs, _ = env.reset(seed=0)
+    speed = sim.inferences_per_second(normalise(obs)[0].numpy(), seconds=1.0)
+    env.close()
+    c = sim.counters
+    return {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "episodes": episodes,
+            "options": vars(sim.opt), "float": {"mean_return": float(float_returns.mean()), "std_return": float(float_returns.std())},
+            "loihi": {"mean_return": float(loihi_returns.mean()), "std_return": float(loihi_returns.std())},
+            "layer_scales": [round(l.scale, 2) for l in sim.layers],
+            "overflows": {"current_wraps": c.current_wraps, "voltage_saturations": c.voltage_saturations},
+            "simulator_inferences_per_second": round(speed, 1)}
