@@ -14,7 +14,8 @@ def test_notebooks_exist_and_are_numbered_in_reading_order():
     names = [p.name for p in NOTEBOOKS]
     assert len(names) >= 3
     numbers = [int(re.match(r"(\d\d)_[a-z0-9_]+\.ipynb$", n).group(1)) for n in names]
-    assert numbers == list(range(1, len(numbers) + 1)), names
+    # unique and in reading order; the paper's planned numbering may leave a gap for a later part
+    assert numbers[0] == 1 and numbers == sorted(set(numbers)), names
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
