@@ -11,7 +11,8 @@ from .networks import MLPActor, PopSAN, check_obs
 
 
 def make_actor(cfg: TrainConfig, spec: EnvSpec, output: str = "tanh", act_limit: float | None = None) -> nn.Module:
-    """The actor named by ``cfg.actor``: PopSAN (spiking) or the deep MLP, mapping normalised
+    """The actor named by ``cfg.actor``: PopSAN, the deep MLP, RateSAN (``ratesan.py``) or the
+    deep actor with PopSAN's architecture (``conversion.PopMLPActor``), mapping normalised
     observations to ``act_limit * tanh(a)`` (``output="tanh"``) or the raw ``a`` (``"none"``)."""
     limit = spec.act_limit if act_limit is None else act_limit
     if cfg.actor == "popsan":
@@ -19,6 +20,14 @@ def make_actor(cfg: TrainConfig, spec: EnvSpec, output: str = "tanh", act_limit:
                       in_pop=cfg.in_pop, out_pop=cfg.out_pop, encoding=cfg.encoding,
                       learnable_encoder=not cfg.fixed_encoder, act_limit=limit, output=output,
                       backward=cfg.backward, detach_reset=cfg.detach_reset)
+    if cfg.actor == "ratesan":
+        from .ratesan import RateSAN
+        return RateSAN(spec.obs_dim, spec.act_dim, hidden=cfg.hidden, timesteps=cfg.timesteps, act_limit=limit,
+                       output=output, backward=cfg.backward, detach_reset=cfg.detach_reset)
+    if cfg.actor == "popmlp":
+        from .conversion import PopMLPActor
+        return PopMLPActor(spec.obs_dim, spec.act_dim, cfg.hidden, cfg.in_pop, cfg.out_pop, act_limit=limit,
+                           output=output, learnable_encoder=not cfg.fixed_encoder)
     return MLPActor(spec.obs_dim, spec.act_dim, cfg.hidden, act_limit=limit, output=output)
 
 

@@ -71,6 +71,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--json", action="store_true", help="print the full report as JSON instead of the table")
 
+    p = sub.add_parser("convert", help="DNN-to-SNN conversion of a --actor popmlp run, factor by grid search (JSON)")
+    p.add_argument("run_dir")
+    p.add_argument("--timesteps", type=int, default=5)
+    p.add_argument("--reset", choices=("hard", "soft"), default="hard")
+    p.add_argument("--episodes", type=int, default=10)
+
+    p = sub.add_parser("report", help="Table-2-style table (CSV, Markdown) and Fig. 3-5-style curves from run folders")
+    p.add_argument("runs_dir")
+    p.add_argument("--out", required=True)
+    p.add_argument("--smooth", type=int, default=3, help="moving-average window of the curves")
+
     p = sub.add_parser("export-nir", help="write a PopSAN run's spiking layers as a NIR graph")
     p.add_argument("run_dir")
     p.add_argument("out")
@@ -107,7 +118,7 @@ def main(argv=None) -> int:
         elif args.command == "quickstart":
             from .quickstart import quickstart
             return quickstart(args.out, threads=args.threads)
-        elif args.command in ("loihi", "energy") and args.episodes < 1:
+        elif args.command in ("loihi", "energy", "convert") and args.episodes < 1:
             raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
         elif args.command == "loihi":
             from .loihi import LoihiOptions, loihi_report
@@ -118,6 +129,14 @@ def main(argv=None) -> int:
             from .energy import energy_report, format_table
             report = energy_report(args.run_dir, args.episodes)
             print(json.dumps(report, indent=2) if args.json else format_table(report) + "\n\n" + report["what_the_model_can_and_cannot_say"])
+        elif args.command == "convert":
+            from .conversion import convert_run
+            if args.timesteps < 1:
+                raise UsageError(f"--timesteps must be at least 1, got {args.timesteps}")
+            print(json.dumps(convert_run(args.run_dir, args.timesteps, args.reset, args.episodes), indent=2))
+        elif args.command == "report":
+            from .report import write_report
+            print(json.dumps(write_report(args.runs_dir, args.out, args.smooth), indent=2))
         elif args.command == "export-nir":
             from .nir_export import export_nir
             from .train import load_popsan

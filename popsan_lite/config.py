@@ -11,7 +11,8 @@ import dataclasses
 from dataclasses import dataclass, field
 
 ALGOS = ("td3", "ddpg", "sac", "ppo")
-ACTORS = ("popsan", "mlp")
+ACTORS = ("popsan", "mlp", "ratesan", "popmlp")  # popmlp: deep actor with PopSAN's architecture
+SPIKING = ("popsan", "ratesan")
 OFF_POLICY = ("td3", "ddpg", "sac")
 
 
@@ -117,13 +118,13 @@ def make_config(algo: str = "td3", actor: str = "popsan", env: str = "Pendulum-v
         raise UsageError(f"unknown option(s) {sorted(bad)}")
     cfg = TrainConfig(algo=algo, actor=actor, env=env,
                       **{k: v for k, v in overrides.items() if v is not None})
-    spiking = actor == "popsan"
+    spiking = actor in SPIKING
     if cfg.actor_lr is None:
         cfg.actor_lr = {("ppo", True): 5e-6, ("ppo", False): 1e-4}.get((algo, spiking), 1e-4 if spiking else 1e-3)
     if cfg.critic_lr is None:
         cfg.critic_lr = 1e-4 if algo == "ppo" else 1e-3
     if cfg.log_std_lr is None:
-        cfg.log_std_lr = 1e-3 if (algo == "sac" and spiking) else cfg.actor_lr
+        cfg.log_std_lr = 1e-3 if (algo == "sac" and actor != "mlp") else cfg.actor_lr
     if cfg.policy_delay is None:
         cfg.policy_delay = 2 if algo == "td3" else 1
     if cfg.twin_critics is None:

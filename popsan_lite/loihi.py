@@ -288,9 +288,15 @@ def loihi_report(run_dir, episodes: int = 10, options: LoihiOptions | None = Non
     speed = sim.inferences_per_second(normalise(obs)[0].numpy(), seconds=1.0)
     env.close()
     c = sim.counters
-    return {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "episodes": episodes,
+    result = {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "episodes": episodes,
             "options": vars(sim.opt), "float": {"mean_return": float(float_returns.mean()), "std_return": float(float_returns.std())},
             "loihi": {"mean_return": float(loihi_returns.mean()), "std_return": float(loihi_returns.std())},
             "layer_scales": [round(l.scale, 2) for l in sim.layers],
             "overflows": {"current_wraps": c.current_wraps, "voltage_saturations": c.voltage_saturations},
             "simulator_inferences_per_second": round(speed, 1)}
+    if sim.opt == LoihiOptions():  # the full chip model: kept in the run folder for `report`
+        from pathlib import Path
+
+        from .runs import write_json
+        write_json(Path(run_dir) / "loihi.json", result)
+    return result

@@ -34,7 +34,7 @@ class SquashedGaussianActor(nn.Module):
     def __init__(self, cfg, spec):
         super().__init__()
         self.obs_dim, self.act_limit = spec.obs_dim, spec.act_limit
-        self.spiking = cfg.actor == "popsan"
+        self.spiking = cfg.actor != "mlp"  # PopSAN (or RateSAN, PopMLP) mean + a log-std network
         if self.spiking:
             self.mean_net = make_actor(cfg, spec, output="none")
             self.log_std_net = mlp([spec.obs_dim, *cfg.hidden, spec.act_dim])

@@ -1,0 +1,84 @@
+"""Analyses of learned populations (paper Sec. 3.3, Fig. 5).
+
+* ``encoder_separation``: the average pairwise L2 distance between the spike encodings of a set
+  of observations (each encoding is the encoder's whole spike train, T x obs_dim x P_in values,
+  flattened). The paper: the learned encoder separates observations more than the fixed one.
+* ``receptive_fields``: for every output neuron of one action dimension, the joint density of
+  (the neuron's firing rate, the action value) over real episodes, by kernel density estimation
+  with scikit-learn's ``KernelDensity``. Bandwidth rule (stated): each coordinate is standardised
+  to unit variance, then a Gaussian kernel of bandwidth Scott's factor n^(-1/(d+4)) = n^(-1/6)
+  for d = 2; densities are mapped back to the original units (divided by std_x * std_y).
+* ``episode_activity``: output firing rates and actions of a trained PopSAN on real episodes.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+@torch.no_grad()
+def encoder_separation(encoder, s: torch.Tensor, timesteps: int = 5) -> float:
+    """Mean L2 distance over all pairs of observations in ``s`` (B, obs_dim) of their spike trains."""
+    if s.shape[0] < 2:
+        raise ValueError("encoder separation needs at least two observations")
+    x = encoder(s, timesteps).permute(1, 0, 2).reshape(s.shape[0], -1)
+    return float(torch.pdist(x.double()).mean())
+
+
+def scott_bandwidth(n: int, d: int = 2) -> float:
+    return float(n ** (-1.0 / (d + 4)))
+
+
+def receptive_fields(activity: np.ndarray, action: np.ndarray, grid: int = 60, max_points: int = 4000,
+                     seed: int = 0) -> dict:
+    """KDE of (activity[:, i], action) for every neuron i; returns the grid and the densities.
+
+    ``activity`` (n, neurons), firing rates in [0, 1]; ``action`` (n,). Densities are (neurons,
+    grid, grid) over the action axis (rows) and the activity axis (columns).
+    """
+    from sklearn.neighbors import KernelDensity
+
+    activity, action = np.asarray(activity, float), np.asarray(action, float)
+    if activity.ndim != 2 or action.shape != (activity.shape[0],):
+        raise ValueError(f"activity must be (n, neurons) and action (n,), got {activity.shape} and {action.shape}")
+    if activity.shape[0] > max_points:  # KDE cost grows with n; a subsample keeps it interactive
+        idx = np.random.default_rng(seed).choice(activity.shape[0], max_points, replace=False)
+        activity, action = activity[idx], action[idx]
+    n = activity.shape[0]
+    h = scott_bandwidth(n)
+    xs = np.linspace(0.0, 1.0, grid)
+    ys = np.linspace(action.min(), action.max(), grid) if action.max() > action.min() else action[:1] + np.linspace(-1, 1, grid)
+    gx, gy = np.meshgrid(xs, ys)
+    densities = []
+    for i in range(activity.shape[1]):
+        pts = np.column_stack([activity[:, i], action])
+        mean, std = pts.mean(0), pts.std(0)
+        std[std == 0] = 1.0  # a silent or saturated neuron: keep its unit scale
+        kde = KernelDensity(kernel="gaussian", bandwidth=h).fit((pts - mean) / std)
+        z = np.column_stack([gx.ravel(), gy.ravel()])
+        dens = np.exp(kde.score_samples((z - mean) / std)) / (std[0] * std[1])
+        densities.append(dens.reshape(grid, grid))
+    return {"activity_grid": xs, "action_grid": ys, "density": np.stack(densities), "bandwidth": h, "n": n}
+
+
+@torch.no_grad()
+def episode_activity(net, normalizer, env, episodes: int = 3, run_seed: int = 0, post=lambda a: a,
+                     normalize: bool = True) -> dict:
+    """Output-population firing rates (steps, act_dim, out_pop) and actions (steps, act_dim)."""
+    from .envs import EVAL_STREAM, episode_seed
+
+    rates, actions = [], []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=episode_seed(run_seed, EVAL_STREAM, i))
+        done = False
+        while not done:
+            s = torch.as_tensor(np.asarray(obs), dtype=torch.float32).unsqueeze(0)
+            s = normalizer(s) if normalize else s
+            a, spikes = net(s, return_spikes=True)
+            out = list(spikes.values())[-1].mean(0)[0]  # firing rate of every output neuron
+            act = post(a[0].numpy())
+            rates.append(out.view(net.act_dim, -1).numpy())
+            actions.append(act)
+            obs, _, terminated, truncated, _ = env.step(act)
+            done = terminated or truncated
+    return {"rates": np.array(rates), "actions": np.array(actions)}

@@ -1,0 +1,147 @@
+"""RateSAN coding, DNN-to-SNN rescaling, encoder separation, KDE receptive fields, report aggregation."""
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from popsan_lite.analysis import encoder_separation, receptive_fields, scott_bandwidth
+from popsan_lite.coding import PopulationEncoder
+from popsan_lite.config import make_config
+from popsan_lite.conversion import PopMLPActor, activation_maxima, convert
+from popsan_lite.ratesan import RateSAN
+from popsan_lite.report import aggregate, find_runs, table, write_report
+
+
+def test_ratesan_input_coding_hand_case():
+    s = torch.tensor([[3.0, -1.5, 0.0, 6.0]])
+    p = RateSAN.firing_probabilities(s)
+    assert p.tolist() == [[1.0, 0.0, 0.0, 0.5, 0.0, 0.0, 1.0, 0.0]]  # (pos, neg) per dimension, clipped at 1
+    torch.manual_seed(0)
+    net = RateSAN(4, 2, hidden=(16,), timesteps=25)
+    a, spikes = net(s, return_spikes=True)
+    x = spikes["input"][:, 0]
+    assert x[:, 0].tolist() == [1.0] * 25 and x[:, 1].sum() == 0 and x[:, 2].sum() == 0  # p = 1 and p = 0 exactly
+    assert 0 < x[:, 3].sum() < 25  # p = 0.5
+    fr = spikes["layer2"].mean(0)[0]
+    assert torch.allclose(a[0], torch.stack([fr[0] - fr[1], fr[2] - fr[3]]))
+
+
+def test_ratesan_rates_and_gradients():
+    torch.manual_seed(1)
+    s = torch.full((4000, 1), -2.4)
+    p = RateSAN.firing_probabilities(s)[0]
+    x = torch.bernoulli(p.expand(4000, 2))
+    assert abs(x[:, 1].mean().item() - 0.8) < 0.03 and x[:, 0].sum() == 0
+    fast, ref = RateSAN(3, 1, hidden=(24,)).double(), RateSAN(3, 1, hidden=(24,), backward="autograd").double()
+    ref.load_state_dict(fast.state_dict())
+    obs = torch.randn(32, 3, dtype=torch.float64)
+    torch.manual_seed(2)
+    fast(obs).pow(2).sum().backward()
+    torch.manual_seed(2)
+    ref(obs).pow(2).sum().backward()
+    for p_f, p_r in zip(fast.parameters(), ref.parameters()):
+        assert torch.allclose(p_f.grad, p_r.grad, atol=1e-10)
+
+
+def test_ratesan_trains_as_an_actor(tmp_path):
+    from popsan_lite.train import train
+    cfg = make_config("td3", "ratesan", "Pendulum-v1", steps=300, start_steps=100, update_after=100,
+                      eval_every=300, eval_episodes=1, hidden=(32, 32), timesteps=15)
+    assert cfg.actor_lr == 1e-4  # the spiking actors' learning rate
+    assert train(cfg, tmp_path / "run", progress=False)["steps"] == 300
+
+
+def toy_actor():
+    actor = PopMLPActor(1, 1, hidden=(2,), in_pop=2, out_pop=2)
+    with torch.no_grad():
+        actor.layers[0].weight.copy_(torch.tensor([[2.0, 0.0], [0.0, 1.0]]))
+        actor.layers[0].bias.copy_(torch.tensor([0.0, 0.5]))
+        actor.layers[1].weight.copy_(torch.tensor([[1.0, 1.0], [0.5, 0.0]]))
+        actor.layers[1].bias.copy_(torch.tensor([0.0, 0.25]))
+        actor.decoder.weight.copy_(torch.tensor([[1.0, -1.0]]))
+        actor.decoder.bias.zero_()
+    return actor
+
+
+def test_conversion_rescaling_on_a_two_layer_toy():
+    actor = toy_actor()
+    obs = torch.tensor([[-3.0], [3.0]])  # hits each input receptive field's centre: A = (1, ~0) and (~0, 1)
+    lam = activation_maxima(actor, obs)
+    # layer 1: (2, 0.5) and (0, 1.5) -> max 2;  layer 2 on those: (2.5, 1.25) and (2.0, 0.25) -> max 2.5
+    assert lam == pytest.approx([2.0, 2.5], abs=1e-6)
+    net = convert(actor, lam, factor=0.5)
+    W1, b1 = net.snn.layers[0].fc.weight, net.snn.layers[0].fc.bias
+    W2, b2 = net.snn.layers[1].fc.weight, net.snn.layers[1].fc.bias
+    assert torch.allclose(W1, 0.5 * torch.tensor([[2.0, 0.0], [0.0, 1.0]]) * 1.0 / 2.0)
+    assert torch.allclose(b1, 0.5 * torch.tensor([0.0, 0.5]) / 2.0)
+    assert torch.allclose(W2, 0.5 * torch.tensor([[1.0, 1.0], [0.5, 0.0]]) * 2.0 / 2.5)
+    assert torch.allclose(b2, 0.5 * torch.tensor([0.0, 0.25]) / 2.5)
+    assert torch.allclose(net.decoder.weight, torch.tensor([[2.5, -2.5]]))
+    assert torch.equal(net.encoder.mu, actor.encoder.mu)
+    assert convert(actor, lam, reset="soft").snn.options["reset"] == "soft"
+
+
+def test_encoder_separation_hand_case():
+    enc = PopulationEncoder(1, 2).double()
+    s = torch.tensor([[-3.0], [3.0], [-3.0]], dtype=torch.float64)
+    # encodings over T = 2: obs 0 and 2 spike on neuron 0 twice, obs 1 on neuron 1 twice
+    # distances: |e0 - e1| = sqrt(4) = 2, |e0 - e2| = 0, |e1 - e2| = 2 -> mean 4 / 3
+    assert encoder_separation(enc, s, timesteps=2) == pytest.approx(4 / 3)
+
+
+def test_kde_matches_the_hand_formula():
+    rng = np.random.default_rng(0)
+    act = rng.random((50, 1))
+    a = rng.normal(size=50)
+    out = receptive_fields(act, a, grid=5)
+    h = scott_bandwidth(50)
+    assert h == pytest.approx(50 ** (-1 / 6))
+    pts = np.column_stack([act[:, 0], a])
+    mean, std = pts.mean(0), pts.std(0)
+    z = (np.array([out["activity_grid"][2], out["action_grid"][3]]) - mean) / std
+    u = (pts - mean) / std
+    by_hand = np.mean(np.exp(-((u - z) ** 2).sum(1) / (2 * h * h))) / (2 * math.pi * h * h) / (std[0] * std[1])
+    assert out["density"][0, 3, 2] == pytest.approx(by_hand, rel=1e-6)
+    with pytest.raises(ValueError, match="activity must be"):
+        receptive_fields(act[:, 0], a)
+
+
+def write_run(root, name, algo, actor, env, seed, rows, **cfg):
+    d = root / name
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps(make_config(algo, actor, env, seed=seed, **cfg).to_dict()))
+    with open(d / "progress.csv", "w") as f:
+        w = csv.writer(f)
+        w.writerow(["step", "mean_return", "std_return", "episodes", "wall_seconds"])
+        for step, ret in rows:
+            w.writerow([step, ret, 0.0, 10, 1.0])
+    return d
+
+
+def test_report_aggregation_exact_maxima_std_and_missing_cells(tmp_path):
+    write_run(tmp_path, "a", "td3", "popsan", "Hopper-v5", 0, [(10, 100.0), (20, 300.0), (30, 200.0)])
+    write_run(tmp_path, "b", "td3", "popsan", "Hopper-v5", 10, [(10, 200.0), (20, 100.0), (30, 400.0)])
+    write_run(tmp_path, "c", "td3", "mlp", "Hopper-v5", 0, [(10, 50.0)])
+    write_run(tmp_path, "d", "td3", "popsan", "HalfCheetah-v5", 0, [(10, 1000.0), (20, 900.0)])
+    write_run(tmp_path, "e", "td3", "popsan", "Hopper-v5", 0, [(10, 5.0)], in_pop=2)
+    agg = aggregate(find_runs(tmp_path))
+    g = agg[("td3", "PopSAN", "Hopper-v5")]
+    # across-seed averages: 150, 200, 300 -> max 300 at step 30, std of (200, 400) = 100
+    assert g["best_mean"] == 300.0 and g["best_step"] == 30 and g["best_std"] == 100.0 and g["seeds"] == [0, 10]
+    assert ("td3", "PopSAN (in_pop=2)", "Hopper-v5") in agg
+    columns, rows = table(find_runs(tmp_path))
+    by_method = {r["method"]: r for r in rows}
+    assert by_method["TD3 PopSAN"]["Hopper-v5"] == "300.0 (σ 100.0)"
+    assert by_method["TD3 PopSAN"]["Hopper-v5 paper (-v3)"] == "3599 (σ 68)"
+    assert by_method["TD3 deep actor"]["HalfCheetah-v5"] == ""  # a missing cell stays empty
+    assert by_method["TD3 PopSAN"]["HalfCheetah-v5"] == "1000.0 (σ 0.0)"
+    (tmp_path / "a" / "conversion_T5_hard.json").write_text(json.dumps({"timesteps": 5, "reset": "hard", "mean_return": 42.0}))
+    _, rows = table(find_runs(tmp_path))
+    conv = {r["method"]: r for r in rows}["TD3 DNN-SNN (5, H, GPU)"]
+    assert conv["Hopper-v5"] == "42.0 (σ 0.0)" and conv["Hopper-v5 paper (-v3)"] == "996 (σ 683)"
+    out = write_report(tmp_path, tmp_path / "report")
+    assert (tmp_path / "report" / "table2.md").read_text().startswith("| method |")
+    assert len(out["figures"]) == 2  # td3 on Hopper, td3 on HalfCheetah
