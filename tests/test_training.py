@@ -141,6 +141,7 @@ class Exploit:
 MARKER = Path("/tmp/popsan_lite_exploit_marker")
 
 
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
 def test_malicious_pickle_is_refused_not_executed(tmp_path):
     MARKER.unlink(missing_ok=True)
     bad = tmp_path / "run"
