@@ -39,9 +39,8 @@ def adam(params, lr: float | None = None) -> torch.optim.Adam:
 
 @torch.no_grad()
 def polyak_update(target: nn.Module, source: nn.Module, polyak: float) -> None:
-    """theta_targ <- polyak * theta_targ + (1 - polyak) * theta."""
-    for p_t, p in zip(target.parameters(), source.parameters()):
-        p_t.mul_(polyak).add_(p, alpha=1.0 - polyak)
+    """theta_targ <- polyak * theta_targ + (1 - polyak) * theta (one fused lerp for all tensors)."""
+    torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), 1.0 - polyak)
 
 
 class Agent:

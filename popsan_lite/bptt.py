@@ -41,10 +41,10 @@ class SpikingMLPFunction(torch.autograd.Function):
     inside: ``sum_t W^T g_c_t = W^T (sum_t g_c_t)``, one product instead of T.
 
     Implementation notes. The backward folds every case into one recursion per layer,
-    ``g_v_t = A_t + M_t * g_v_{t+1}`` with ``A = z(v) * g_o`` and
-    ``M = d_v (1 - o)`` (hard reset, detached) or ``d_v`` (soft, detached), minus
-    ``d_v * z(v) * R`` with ``R = v`` (hard) or ``V_th`` (soft) when the reset is differentiated.
-    Both A and M are whole-tensor operations; the time loop is one fused op per step.
+    ``g_v_t = z(v_t) g_o_t + M_t g_v_{t+1}`` with ``M = d_v (1 - o)`` (hard reset, detached) or
+    ``d_v`` (soft, detached), minus ``d_v z(v) R`` with ``R = v`` (hard) or ``V_th`` (soft) when
+    the reset is differentiated. Forward and backward work on one timestep's (B, N) slice at a
+    time, so that the elementwise work stays in cache; only the matrix products see all T.
     """
 
     @staticmethod
@@ -57,21 +57,21 @@ class SpikingMLPFunction(torch.autograd.Function):
             W, b = params[2 * k], params[2 * k + 1]
             # Input current W o_t + b for every timestep in one matrix product.
             drive = torch.addmm(b, o_in.reshape(T * B, -1), W.t()).view(T, B, -1)
-            C, V, O = torch.empty_like(drive), torch.empty_like(drive), torch.empty_like(drive)
-            keep = torch.empty_like(drive[0])
-            d, c, v, o = drive.unbind(0), C.unbind(0), V.unbind(0), O.unbind(0)  # views, made once
-            c[0].copy_(d[0])  # all state starts at zero: c_1 = v_1 = W o_1 + b
-            v[0].copy_(d[0])
+            V, O = torch.empty_like(drive), torch.empty_like(drive)
+            c = drive[0].clone()  # all state starts at zero: c_1 = v_1 = W o_1 + b
+            keep = torch.empty_like(c)
+            d, v, o = drive.unbind(0), V.unbind(0), O.unbind(0)  # views, made once
+            v[0].copy_(c)
             torch.gt(v[0], v_th, out=o[0])
             # Float masks throughout: on the CPU, bool kernels (where, masked_fill) are ~20x slower.
             for t in range(1, T):
-                torch.add(d[t], c[t - 1], alpha=d_c, out=c[t])  # c_t = d_c c_{t-1} + W o_t + b
+                torch.add(d[t], c, alpha=d_c, out=c)  # c_t = d_c c_{t-1} + W o_t + b
                 if reset == "hard":  # v_t = d_v v_{t-1} (1 - o_{t-1}) + c_t
                     torch.le(v[t - 1], v_th, out=keep)  # 1 - o_{t-1}
-                    torch.addcmul(c[t], v[t - 1], keep, value=d_v, out=v[t])
+                    torch.addcmul(c, v[t - 1], keep, value=d_v, out=v[t])
                 else:  # v_t = d_v (v_{t-1} - V_th o_{t-1}) + c_t
                     torch.add(v[t - 1], o[t - 1], alpha=-v_th, out=keep)
-                    torch.add(c[t], keep, alpha=d_v, out=v[t])
+                    torch.add(c, keep, alpha=d_v, out=v[t])
                 torch.gt(v[t], v_th, out=o[t])  # o_t = 1[v_t > V_th]
             volts.append(V)
             inputs.append(O)
@@ -94,23 +94,32 @@ class SpikingMLPFunction(torch.autograd.Function):
         for k in reversed(range(K)):
             V, O, W = volts[k], inputs[k + 1], params[2 * k]
             T, B = V.shape[0], V.shape[1]
-            z = torch.lt((V - v_th).abs_(), window, out=torch.empty_like(V))  # z(v_t), eq. 4
-            A = z * g_o
-            if reset == "hard":
-                M = torch.sub(1.0, O).mul_(d_v)  # d_v (1 - o_t)
-                if not detach_reset:
-                    M.sub_(z * V, alpha=d_v)  # o_t also enters v_{t+1} through the reset
-            else:
-                M = torch.full_like(V, d_v)
-                if not detach_reset:
-                    M.sub_(z, alpha=d_v * v_th)
-            G_v, G_c = torch.empty_like(V), torch.empty_like(V)
-            a, m, gv, gc = A.unbind(0), M.unbind(0), G_v.unbind(0), G_c.unbind(0)
-            gv[T - 1].copy_(a[T - 1])  # t = T: no gradient from the future
-            gc[T - 1].copy_(a[T - 1])
-            for t in range(T - 2, -1, -1):
-                torch.addcmul(a[t], m[t], gv[t + 1], out=gv[t])  # eq. 7, line 1
-                torch.add(gv[t], gc[t + 1], alpha=d_c, out=gc[t])  # eq. 7, line 2 (corrected)
+            # One timestep at a time on (B, N) slices that stay in cache: whole (T, B, N)
+            # temporaries made this backward memory-bound on a small machine.
+            G_c = torch.empty_like(V)
+            v, o, go, gc = V.unbind(0), O.unbind(0), g_o.unbind(0), G_c.unbind(0)
+            z, m, tmp = torch.empty_like(v[0]), torch.empty_like(v[0]), torch.empty_like(v[0])
+            g_v, g_v_next = torch.empty_like(v[0]), torch.empty_like(v[0])
+            for t in range(T - 1, -1, -1):
+                torch.sub(v[t], v_th, out=tmp)
+                torch.lt(tmp.abs_(), window, out=z)  # z(v_t), eq. 4
+                torch.mul(z, go[t], out=g_v)
+                if t == T - 1:  # t = T: no gradient from the future
+                    gc[t].copy_(g_v)
+                else:
+                    # g_v_t = z g_o_t + M_t g_v_{t+1}, M_t = d_v (1 - o_t) for the hard reset (d_v for
+                    # soft), minus d_v z R (R = v_t, or V_th) when the reset is differentiated
+                    if reset == "hard":
+                        torch.mul(o[t], -d_v, out=m).add_(d_v)
+                        if not detach_reset:
+                            m.addcmul_(z, v[t], value=-d_v)
+                    else:
+                        m.fill_(d_v)
+                        if not detach_reset:
+                            m.add_(z, alpha=-d_v * v_th)
+                    g_v.addcmul_(m, g_v_next)  # eq. 7, line 1
+                    torch.add(g_v, gc[t + 1], alpha=d_c, out=gc[t])  # eq. 7, line 2 (corrected)
+                g_v, g_v_next = g_v_next, g_v
             flat_gc = G_c.view(T * B, -1)
             grads[2 * k] = flat_gc.t() @ inputs[k].reshape(T * B, -1)  # eq. 9
             grads[2 * k + 1] = flat_gc.sum(0)  # eq. 9

@@ -154,4 +154,4 @@ class PopulationDecoder(nn.Module):
     def forward(self, fr: torch.Tensor) -> torch.Tensor:
         """``fr`` (B, act_dim * pop) firing rates -> (B, act_dim) raw actions."""
         fr = fr.view(fr.shape[0], self.act_dim, self.pop)
-        return torch.einsum("bjp,jp->bj", fr, self.weight) + self.bias
+        return (fr * self.weight).sum(-1) + self.bias

@@ -46,27 +46,27 @@ class NumpyPopSAN:
         """Spike trains (T, N_k) of the encoder and of every LIF layer for one observation."""
         s = np.asarray(s, dtype=np.float32).reshape(self.obs_dim, 1)
         A = np.exp(np.float32(-0.5) * ((s - self.mu) / self.sigma) ** 2).ravel()  # paper eq. 1
-        x = np.empty((self.T, A.size), dtype=np.float32)
+        fired = np.empty((self.T, A.size), dtype=bool)
         v = np.zeros_like(A)
         for t in range(self.T):  # paper eq. 2: soft-reset IF, threshold 1 - eps
             v += A
-            np.greater(v, self.theta, out=x[t])
-            v -= x[t] * self.theta
+            np.greater(v, self.theta, out=fired[t])
+            np.subtract(v, self.theta, out=v, where=fired[t])
+        x = fired.astype(np.float32)
         trains = [x]
         for W_t, b, Lb in self.layers:  # Algorithm 1, layer-major
             # The current recursion c_t = d_c c_{t-1} + W o_t + b is linear: C = (L X) W + L b with
             # L[t, s] = d_c^(t-s) for s <= t. Event-driven: only rows of W reached by a spike are read.
             active = np.flatnonzero(x.any(axis=0))
             C = (self.L @ x[:, active]) @ W_t[active] + Lb if active.size else Lb.copy()
-            out = np.empty_like(C)
-            u = np.zeros(C.shape[1], dtype=np.float32)  # post-reset voltage v_t (1 - o_t)
+            fired = np.empty(C.shape, dtype=bool)
+            w = np.zeros(C.shape[1], dtype=np.float32)  # d_v v_{t-1} (1 - o_{t-1})
             for t in range(self.T):
-                v = np.multiply(u, self.d_v, out=u)
-                v += C[t]  # v_t = d_v v_{t-1} (1 - o_{t-1}) + c_t
-                np.greater(v, self.v_th, out=out[t])  # o_t
-                u = np.multiply(v, np.less_equal(v, self.v_th), out=v)  # hard reset
-            trains.append(out)
-            x = out
+                v = np.add(w, C[t])  # v_t = d_v v_{t-1} (1 - o_{t-1}) + c_t
+                np.greater(v, self.v_th, out=fired[t])  # o_t
+                w = np.where(fired[t], np.float32(0.0), v * self.d_v)  # hard reset, then decay
+            x = fired.astype(np.float32)
+            trains.append(x)
         return trains
 
     def __call__(self, s: np.ndarray) -> np.ndarray:
