@@ -36,17 +36,24 @@ class NumpyPopSAN:
         self.d_c, self.d_v, self.v_th = np.float32(opts["d_c"]), np.float32(opts["d_v"]), np.float32(opts["v_th"])
         t = np.arange(self.T)
         self.L = np.tril(float(opts["d_c"]) ** (t[:, None] - t[None, :])).astype(np.float32)
-        self.layers = [(f32(l.fc.weight).T.copy(), f32(l.fc.bias), self.L.sum(1, keepdims=True) * f32(l.fc.bias))
+        self.layers = [(f32(l.fc.weight).T.copy(), self.L.sum(1, keepdims=True) * f32(l.fc.bias))
                        for l in net.snn.layers]
-        self.dec_w, self.dec_b = f32(net.decoder.weight), f32(net.decoder.bias)
         self.act_dim, self.out_pop = net.decoder.act_dim, net.decoder.pop
+        self.dec_w, self.dec_b = f32(net.decoder.weight), f32(net.decoder.bias)
+        # decoder as one product: spike counts (act_dim * out_pop,) @ block-diagonal (W_d / T)
+        self.dec = np.zeros((self.act_dim * self.out_pop, self.act_dim), dtype=np.float32)
+        for j in range(self.act_dim):
+            self.dec[j * self.out_pop:(j + 1) * self.out_pop, j] = self.dec_w[j] / self.T
         self.tanh, self.act_limit = net.output == "tanh", np.float32(net.act_limit)
+        self.zero = np.float32(0.0)
+        self.fired = [np.empty((self.T, self.mu.size), dtype=bool)] + [
+            np.empty((self.T, b.shape[1]), dtype=bool) for _, b in self.layers]
 
     def spikes(self, s: np.ndarray) -> list[np.ndarray]:
         """Spike trains (T, N_k) of the encoder and of every LIF layer for one observation."""
         s = np.asarray(s, dtype=np.float32).reshape(self.obs_dim, 1)
         A = np.exp(np.float32(-0.5) * ((s - self.mu) / self.sigma) ** 2).ravel()  # paper eq. 1
-        fired = np.empty((self.T, A.size), dtype=bool)
+        fired = self.fired[0]
         v = np.zeros_like(A)
         for t in range(self.T):  # paper eq. 2: soft-reset IF, threshold 1 - eps
             v += A
@@ -54,24 +61,29 @@ class NumpyPopSAN:
             np.subtract(v, self.theta, out=v, where=fired[t])
         x = fired.astype(np.float32)
         trains = [x]
-        for W_t, b, Lb in self.layers:  # Algorithm 1, layer-major
+        for k, (W_t, Lb) in enumerate(self.layers):  # Algorithm 1, layer-major
             # The current recursion c_t = d_c c_{t-1} + W o_t + b is linear: C = (L X) W + L b with
-            # L[t, s] = d_c^(t-s) for s <= t. Event-driven: only rows of W reached by a spike are read.
-            active = np.flatnonzero(x.any(axis=0))
-            C = (self.L @ x[:, active]) @ W_t[active] + Lb if active.size else Lb.copy()
-            fired = np.empty(C.shape, dtype=bool)
-            w = np.zeros(C.shape[1], dtype=np.float32)  # d_v v_{t-1} (1 - o_{t-1})
+            # L[t, s] = d_c^(t-s) for s <= t. Event-driven for the sparse encoder spikes: only rows
+            # of W reached by a spike are read; the hidden layers' spikes are too dense for that.
+            if k == 0:
+                active = np.flatnonzero(x.any(axis=0))
+                C = (self.L @ x[:, active]) @ W_t[active] + Lb
+            else:
+                C = (self.L @ x) @ W_t + Lb
+            fired = self.fired[k + 1]
+            v = C[0]  # v_1 = c_1: all state starts at zero
             for t in range(self.T):
-                v = np.add(w, C[t])  # v_t = d_v v_{t-1} (1 - o_{t-1}) + c_t
+                if t:
+                    v = np.add(w, C[t])  # v_t = d_v v_{t-1} (1 - o_{t-1}) + c_t
                 np.greater(v, self.v_th, out=fired[t])  # o_t
-                w = np.where(fired[t], np.float32(0.0), v * self.d_v)  # hard reset, then decay
+                if t < self.T - 1:
+                    w = np.where(fired[t], self.zero, v * self.d_v)  # hard reset, then decay
             x = fired.astype(np.float32)
             trains.append(x)
         return trains
 
     def __call__(self, s: np.ndarray) -> np.ndarray:
-        fr = self.spikes(s)[-1].mean(axis=0).reshape(self.act_dim, self.out_pop)
-        a = (fr * self.dec_w).sum(axis=1) + self.dec_b
+        a = self.spikes(s)[-1].sum(0) @ self.dec + self.dec_b  # a_j = W_d . (count / T) + b_d
         return self.act_limit * np.tanh(a) if self.tanh else a
 
 
