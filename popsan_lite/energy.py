@@ -87,7 +87,7 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0) -> dict:
     import torch
 
     from .envs import make_env
-    from .inference import numpy_policy
+    from .inference import NumpyPopSAN, numpy_policy
     from .loihi import LoihiPopSAN
     from .networks import MLPActor
     from .runs import evaluate
@@ -114,6 +114,7 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0) -> dict:
         mlp_rate = measure_rate(lambda: mlp(one), seconds)
         popsan_torch_rate = measure_rate(lambda: net(one), seconds)
     fast = numpy_policy(net)
+    fast_path = "numpy" if isinstance(fast, NumpyPopSAN) else "torch (probabilistic encoding has no NumPy path)"
     popsan_fast_rate = measure_rate(lambda: fast(one[0].numpy()), seconds)
     modelled = [
         {"method": "PopSAN", "model": "Loihi op counts x Davies et al. 2018", "uJ_per_inference": round(popsan_uj["total"], 3),
@@ -133,21 +134,22 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0) -> dict:
         "dnn_macs_per_inference": macs,
         "modelled": modelled,
         "this_machine_inferences_per_s_1_thread": {"dnn_torch": round(mlp_rate), "popsan_torch": round(popsan_torch_rate),
-                                                    "popsan_numpy_fast_path": round(popsan_fast_rate)},
+                                                    "popsan_single_observation_path": round(popsan_fast_rate),
+                                                    "popsan_single_observation_path_kind": fast_path},
         "what_the_model_can_and_cannot_say": LIMITS,
     }
 
 
 def format_table(report: dict) -> str:
     """The report as a Table-3-style text table."""
-    lines = [f"{'method':8s} {'device / model':48s} {'inf/s':>8s} {'uJ/inf':>10s}"]
+    lines = [f"{'method':8s} {'device / model':58s} {'inf/s':>8s} {'uJ/inf':>10s}"]
     for r in report["paper_table3_measured"]:
-        lines.append(f"{r['method']:8s} {r['device'] + ' (paper, measured)':48s} {r['inferences_per_s']:8d} {r['uJ_per_inference']:10.2f}")
+        lines.append(f"{r['method']:8s} {r['device'] + ' (paper, measured)':58s} {r['inferences_per_s']:8d} {r['uJ_per_inference']:10.2f}")
     for r in report["modelled"]:
-        lines.append(f"{r['method']:8s} {r['model'] + ' (modelled)':48s} {'':>8s} {r['uJ_per_inference']:10.3f}")
+        lines.append(f"{r['method']:8s} {r['model'] + ' (modelled)':58s} {'':>8s} {r['uJ_per_inference']:10.3f}")
     rates = report["this_machine_inferences_per_s_1_thread"]
-    lines.append(f"this CPU, 1 thread: DNN {rates['dnn_torch']}/s, PopSAN {rates['popsan_numpy_fast_path']}/s (NumPy path), "
-                 f"{rates['popsan_torch']}/s (torch)")
+    lines.append(f"this CPU, 1 thread: DNN {rates['dnn_torch']}/s; PopSAN {rates['popsan_single_observation_path']}/s "
+                 f"({rates['popsan_single_observation_path_kind']} path), {rates['popsan_torch']}/s (torch, batch of one)")
     lines.append(f"paper's measured ratio TX2(Q)/Loihi = {report['paper_ratio_tx2q_over_loihi']}x; modelled DNN/PopSAN = "
                  + ", ".join(f"{r['dnn_over_popsan']}x" for r in report["modelled"][1:]) + " (arithmetic, +SRAM, +DRAM)")
     return "\n".join(lines)
