@@ -26,9 +26,9 @@ LEARN_CASES = [
       for algo in ("td3", "ddpg", "sac") for actor in ("popsan", "mlp")],
     *[(algo, actor, "Pendulum-v1", 20_000, -250.0, SMALL)
       for algo in ("td3", "ddpg", "sac") for actor in ("popsan", "mlp")],
-    ("ppo", "mlp", "InvertedPendulum-v5", 200_000, 900.0, dict(eval_every=10_000)),
-    ("ppo", "popsan", "InvertedPendulum-v5", 200_000, 900.0, dict(eval_every=10_000)),
-    ("ppo", "popsan", "InvertedPendulum-v5", 200_000, 900.0, dict(eval_every=10_000, actor_lr=1e-4)),
+    ("ppo", "mlp", "InvertedPendulum-v5", 100_000, 900.0, dict(eval_every=10_000)),
+    ("ppo", "popsan", "InvertedPendulum-v5", 100_000, 900.0, dict(eval_every=10_000)),
+    ("ppo", "popsan", "InvertedPendulum-v5", 100_000, 900.0, dict(eval_every=10_000, actor_lr=1e-4)),
 ]
 
 
