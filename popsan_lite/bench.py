@@ -9,6 +9,7 @@ deep actor, every figure measured in the same process at a fixed ``torch.set_num
 """
 from __future__ import annotations
 
+import tempfile
 import time
 from pathlib import Path
 
@@ -17,6 +18,7 @@ import torch
 from .config import make_config
 from .envs import EnvSpec
 from .inference import NumpyPopSAN
+from .runs import calls_per_second
 
 # (algo, actor, env, steps, level, extra options). Off-policy: warm-up shortened to 1,000 random
 # steps for these small budgets; otherwise the paper's hyperparameters.
@@ -62,16 +64,6 @@ def learn(out="runs/bench", quick: bool = False, only=None, threads: int = 1) ->
     return {"benchmark": "learn", "quick": quick, "threads": threads, "results": results}
 
 
-def _rate(fn, min_seconds: float, min_calls: int = 3) -> float:
-    """Calls per second of ``fn`` (after one warm-up call), timed for at least ``min_seconds``."""
-    fn()
-    n, start = 0, time.perf_counter()
-    while n < min_calls or time.perf_counter() - start < min_seconds:
-        fn()
-        n += 1
-    return n / (time.perf_counter() - start)
-
-
 def td3_update_flops(spec: EnvSpec, cfg, popsan: bool) -> float:
     """Matrix-multiply FLOPs of one TD3 update (policy delay 2: half an actor step per update).
 
@@ -105,14 +97,14 @@ def speed(quick: bool = False, threads_list=(1, 2)) -> dict:
         torch.manual_seed(0)
         row = {}
         a, b = torch.randn(100, 256), torch.randn(256, 256)
-        gemm = _rate(lambda: a @ b, seconds / 3, 50) * 2 * 100 * 256 * 256
+        gemm = calls_per_second(lambda: a @ b, seconds / 3, 50) * 2 * 100 * 256 * 256
         row["gemm_gflops_100x256x256"] = round(gemm / 1e9, 1)
         batch = {"obs": torch.randn(100, 17), "act": torch.rand(100, 6) * 2 - 1, "rew": torch.randn(100),
                  "next_obs": torch.randn(100, 17), "done": torch.zeros(100)}
         for actor, backward in (("popsan", "manual"), ("popsan", "autograd"), ("mlp", "manual")):
             cfg = make_config("td3", actor, "HalfCheetah-v5", backward=backward)
             agent = TD3(cfg, spec)
-            rate = _rate(lambda: agent.update(batch), seconds)
+            rate = calls_per_second(lambda: agent.update(batch), seconds)
             name = "popsan" if backward == "manual" else "popsan_reference"
             name = "mlp" if actor == "mlp" else name
             row[f"{name}_td3_updates_per_s"] = round(rate, 1)
@@ -121,17 +113,16 @@ def speed(quick: bool = False, threads_list=(1, 2)) -> dict:
                 row[f"{name}_update_fraction_of_gemm_ceiling"] = round(rate / ceiling, 3)
             one, many = torch.randn(1, 17), torch.randn(1000, 17)
             with torch.no_grad():
-                row[f"{name}_torch_single_inferences_per_s"] = round(_rate(lambda: agent.actor(one), seconds), 1)
-                row[f"{name}_batched_inferences_per_s_b1000"] = round(1000 * _rate(lambda: agent.actor(many), seconds), 1)
+                row[f"{name}_torch_single_inferences_per_s"] = round(calls_per_second(lambda: agent.actor(one), seconds), 1)
+                row[f"{name}_batched_inferences_per_s_b1000"] = round(1000 * calls_per_second(lambda: agent.actor(many), seconds), 1)
             if name == "popsan":  # the deployment path for one observation (inference.NumpyPopSAN)
                 fast, o = NumpyPopSAN(agent.actor), one[0].numpy()
-                row["popsan_single_inferences_per_s"] = round(_rate(lambda: fast(o), seconds), 1)
+                row["popsan_single_inferences_per_s"] = round(calls_per_second(lambda: fast(o), seconds), 1)
         row["mlp_single_inferences_per_s"] = row["mlp_torch_single_inferences_per_s"]
         row["popsan_update_time_over_mlp"] = round(row["mlp_td3_updates_per_s"] / row["popsan_td3_updates_per_s"], 2)
         row["popsan_fused_over_reference_updates"] = round(
             row["popsan_td3_updates_per_s"] / row["popsan_reference_td3_updates_per_s"], 2)
         for actor in ("popsan", "mlp"):
-            import tempfile
             steps = 1_200 if quick else 4_000
             cfg = make_config("td3", actor, "HalfCheetah-v5", steps=steps, start_steps=500, update_after=500,
                               eval_every=steps, eval_episodes=1, max_ep_len=200, threads=threads)

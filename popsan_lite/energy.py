@@ -70,17 +70,6 @@ LIMITS = ("An operation-count model prices the arithmetic and spike traffic of o
           "idle/static power that it does not count.")
 
 
-def measure_rate(fn, seconds: float = 1.0) -> float:
-    import time
-
-    fn()
-    n, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        fn()
-        n += 1
-    return n / (time.perf_counter() - start)
-
-
 def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0) -> dict:
     """Table-3-style rows: the paper's measurements, then this package's modelled energies."""
     import numpy as np
@@ -90,7 +79,7 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0) -> dict:
     from .inference import NumpyPopSAN, numpy_policy
     from .loihi import LoihiPopSAN
     from .networks import MLPActor
-    from .runs import evaluate
+    from .runs import calls_per_second, evaluate
     from .train import load_popsan
 
     cfg, spec, net, normalizer, post = load_popsan(run_dir)
@@ -111,11 +100,11 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0) -> dict:
     mlp = MLPActor(spec.obs_dim, spec.act_dim, cfg.hidden)
     one = torch.zeros(1, spec.obs_dim)
     with torch.no_grad():
-        mlp_rate = measure_rate(lambda: mlp(one), seconds)
-        popsan_torch_rate = measure_rate(lambda: net(one), seconds)
+        mlp_rate = calls_per_second(lambda: mlp(one), seconds)
+        popsan_torch_rate = calls_per_second(lambda: net(one), seconds)
     fast = numpy_policy(net)
     fast_path = "numpy" if isinstance(fast, NumpyPopSAN) else "torch (probabilistic encoding has no NumPy path)"
-    popsan_fast_rate = measure_rate(lambda: fast(one[0].numpy()), seconds)
+    popsan_fast_rate = calls_per_second(lambda: fast(one[0].numpy()), seconds)
     modelled = [
         {"method": "PopSAN", "model": "Loihi op counts x Davies et al. 2018", "uJ_per_inference": round(popsan_uj["total"], 3),
          "breakdown_uJ": {k: round(v, 3) for k, v in popsan_uj.items() if k != "total"}},

@@ -71,7 +71,7 @@ class NumpyPopSAN:
             else:
                 C = (self.L @ x) @ W_t + Lb
             fired = self.fired[k + 1]
-            v = C[0]  # v_1 = c_1: all state starts at zero
+            v, w = C[0], None  # v_1 = c_1: all state starts at zero; w is set at the end of each step
             for t in range(self.T):
                 if t:
                     v = np.add(w, C[t])  # v_t = d_v v_{t-1} (1 - o_{t-1}) + c_t

@@ -33,7 +33,6 @@ why the paper started each layer one step later.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -225,16 +224,17 @@ class LoihiPopSAN:
                 arriving = sent  # what each layer receives now: last step's spikes
                 sent = [x_enc[tau] if tau < T else np.zeros_like(x_enc[0])]
                 for k, layer in enumerate(self.layers):
+                    # staggered: layer k+1 runs chip steps [k+1, k+1+T); otherwise every step, and
+                    # what it emits in the output window [K, K+T) is what counts
                     start = k + 1 if self.opt.stagger else 0
-                    t_local = tau - start
-                    if 0 <= tau - start < (T if self.opt.stagger else T + K):
+                    if not self.opt.stagger or start <= tau < start + T:
                         states[k], o = self._step(layer, states[k], arriving[k])
                         self._count(k, arriving[k], o, layer.bias.size)
                     else:
                         o = np.zeros((B, layer.bias.size))
-                    window = tau - (K if not self.opt.stagger else start)
-                    if 0 <= (t_local if self.opt.stagger else window) < T:
-                        trains[k][t_local if self.opt.stagger else window] = o
+                    slot = tau - start if self.opt.stagger else tau - K
+                    if 0 <= slot < T:
+                        trains[k][slot] = o
                     sent.append(o)
         self.counters.inferences += B
         counts = trains[-1].sum(0)
@@ -249,13 +249,10 @@ class LoihiPopSAN:
 
     def inferences_per_second(self, s, seconds: float = 1.0) -> float:
         """This simulator's speed on this machine (one observation per inference)."""
+        from .runs import calls_per_second
+
         s = np.asarray(s, dtype=float).reshape(1, -1)
-        self(s)
-        n, start = 0, time.perf_counter()
-        while time.perf_counter() - start < seconds:
-            self(s)
-            n += 1
-        return n / (time.perf_counter() - start)
+        return calls_per_second(lambda: self(s), seconds)
 
 
 def loihi_report(run_dir, episodes: int = 10, options: LoihiOptions | None = None) -> dict:

@@ -150,7 +150,7 @@ def train_ppo(run, ckpt=None) -> None:
         adv, ret = gae(roll["rew"], roll["val"], roll["next_val"], roll["ended"], cfg.gamma, cfg.gae_lambda)
         batch = {"obs": roll["obs"].flatten(0, 1), "act": roll["act"].flatten(0, 1),
                  "logp": roll["logp"].flatten(0, 1), "adv": adv.flatten(), "ret": ret.flatten()}
-        run.last_update = agent.update(batch)
+        agent.update(batch)
         if run.eval_due() or run.step >= cfg.steps:
             run.evaluate_and_checkpoint({"episodes": log.state_dict()})
     vec.close()

@@ -96,6 +96,18 @@ def plot_curve(path: Path, rows: list[list], title: str) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def calls_per_second(fn, seconds: float = 1.0, min_calls: int = 3) -> float:
+    """How often ``fn()`` runs per second (after one warm-up call), timed for at least ``seconds``."""
+    import time
+
+    fn()
+    n, start = 0, time.perf_counter()
+    while n < min_calls or time.perf_counter() - start < seconds:
+        fn()
+        n += 1
+    return n / (time.perf_counter() - start)
+
+
 def evaluate(act, env, episodes: int, run_seed: int, seeds=None) -> np.ndarray:
     """Returns of ``episodes`` episodes of the deterministic policy ``act(obs) -> action``.
 

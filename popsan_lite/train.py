@@ -54,8 +54,7 @@ def resolve_device(name: str) -> torch.device:
 class Run:
     """One training run and its folder. Create it, then call ``train_off_policy`` or ``train_ppo``."""
 
-    def __init__(self, cfg: TrainConfig | None, out, resume: bool = False, progress: bool = True,
-                 steps: int | None = None):
+    def __init__(self, cfg: TrainConfig | None, out, resume: bool = False, steps: int | None = None):
         self.out = Path(out)
         ckpt_path = self.out / "checkpoint.pt"
         self.ckpt = None
@@ -83,7 +82,7 @@ class Run:
         self.agent = build_agent(cfg, self.spec)
         self.normalizer = ObsNormalizer(self.spec.obs_dim).to(self.agent.device)
         self.rows: list[list] = []
-        self.step, self.wall_before, self.last_update = 0, 0.0, {}
+        self.step, self.wall_before = 0, 0.0
         if self.ckpt is not None:
             self.agent.load_state_dict(self.ckpt["agent"])
             self.normalizer.load_state_dict(self.ckpt["normalizer"])
@@ -95,8 +94,7 @@ class Run:
         self.out.mkdir(parents=True, exist_ok=True)
         write_json(self.out / "config.json", cfg.to_dict())
         self.started = time.perf_counter()
-        self.progress = progress
-        self.bar = None
+        self.bar = None  # the tqdm bar, set by train()
 
     # -- observations ----------------------------------------------------------------------
     def normalize(self, obs) -> torch.Tensor:
@@ -190,7 +188,7 @@ def train_off_policy(run: Run, ckpt: dict | None = None) -> None:
                 batch = buf.sample(cfg.batch_size)
                 batch = {k: v.to(agent.device) for k, v in batch.items()}
                 batch["obs"], batch["next_obs"] = run.normalize(batch["obs"]), run.normalize(batch["next_obs"])
-                run.last_update = agent.update(batch)
+                agent.update(batch)
         if run.eval_due() or run.step >= cfg.steps:
             run.evaluate_and_checkpoint({"replay": buf.state_dict(), "episodes": log.state_dict()})
     env.close()
@@ -202,7 +200,7 @@ def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = T
     (its saved config is used; ``steps`` may extend it). Returns a summary dict."""
     from tqdm.auto import tqdm
 
-    run = Run(cfg, out, resume=resume, progress=progress, steps=steps)
+    run = Run(cfg, out, resume=resume, steps=steps)
     cfg = run.cfg
     if run.step >= cfg.steps:
         return run.summary()

@@ -123,7 +123,7 @@ def test_operation_counters_hand_case():
     sim = LoihiPopSAN(net, LoihiOptions(delays=False))
     out = sim.run(np.zeros((1, 1)))
     c = sim.counters
-    n_in, n_h, n_out = 10, 3, 10
+    n_h, n_out = 3, 10
     x, h, o = out["input"], out["layers"][0], out["layers"][1]
     T = 5
     expected_syn = (x.sum() + T) * n_h + (h.sum() + T) * n_out  # every spike x fan-out, bias neuron each step

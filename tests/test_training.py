@@ -125,7 +125,7 @@ def test_extending_a_finished_run(tmp_path):
 
 @pytest.mark.parametrize("algo", ["td3", "sac", "ppo"])
 def test_checkpoint_round_trip_gives_identical_actions(algo, tmp_path):
-    run = Run(tiny(algo, "popsan"), tmp_path / "run", progress=False)
+    run = Run(tiny(algo, "popsan"), tmp_path / "run")
     run.evaluate_and_checkpoint({"replay": {}, "episodes": {}})
     _, _, agent, normalizer = load_policy(tmp_path / "run")
     obs = torch.randn(16, run.spec.obs_dim)
