@@ -32,7 +32,9 @@ class EnvSpec:
 def make_env(env_id: str, max_ep_len: int = 1000):
     """``gymnasium.make`` with the checks popsan_lite needs, each failing in one clear sentence.
 
-    The episode limit is the task's registered limit, capped at ``max_ep_len``.
+    The episode limit is the task's registered limit, capped at ``max_ep_len``. Action bounds
+    that are not the same symmetric interval in every dimension are rescaled to [-1, 1] with
+    ``gymnasium.wrappers.RescaleAction`` (the policy then acts in those units).
     """
     import gymnasium as gym
     from gymnasium import error, spaces
@@ -59,10 +61,16 @@ def make_env(env_id: str, max_ep_len: int = 1000):
         raise UsageError(f"{env_id} has observation space {env.observation_space}; popsan_lite needs a "
                          "flat Box observation (wrap it with gymnasium.wrappers.FlattenObservation)")
     low, high = env.action_space.low, env.action_space.high
-    if not (np.allclose(low, -high) and np.allclose(high, high.flat[0])):
+    if not (np.isfinite(low).all() and np.isfinite(high).all()):
         env.close()
-        raise UsageError(f"{env_id} has action bounds [{low}, {high}]; popsan_lite needs the same "
-                         "symmetric bound for every dimension (wrap it with gymnasium.wrappers.RescaleAction)")
+        raise UsageError(f"{env_id} has an unbounded action space [{low}, {high}]; popsan_lite's actors "
+                         "output bounded actions (act_limit * tanh), so the task needs finite bounds")
+    if not (np.allclose(low, -high) and np.allclose(high, high.flat[0])):
+        # Bounds that differ between dimensions or are not symmetric: the actor acts in [-1, 1]
+        # and gymnasium's RescaleAction maps that affinely onto the task's own bounds.
+        from gymnasium.wrappers import RescaleAction
+        ones = np.ones(env.action_space.shape, dtype=np.float32)
+        env = RescaleAction(env, -ones, ones)
     return env
 
 

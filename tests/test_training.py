@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -177,6 +178,41 @@ def test_existing_run_needs_resume(tmp_path, capsys):
     train(tiny("td3", "mlp", steps=300), tmp_path / "run", progress=False)
     assert main(["train", "--out", str(tmp_path / "run"), "--quiet"]) == 2
     assert "pass --resume" in capsys.readouterr().err
+
+
+def _register_asymmetric():
+    import gymnasium as gym
+    import numpy as np
+    from gymnasium import spaces
+
+    class Toy(gym.Env):
+        observation_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        action_space = spaces.Box(np.array([0.0, -1.0], np.float32), np.array([2.0, 3.0], np.float32))
+
+        def reset(self, seed=None, options=None):
+            super().reset(seed=seed)
+            self.t = 0
+            return self.np_random.uniform(-1, 1, 2).astype(np.float32), {}
+
+        def step(self, action):
+            assert self.action_space.contains(np.asarray(action, np.float32)), action
+            self.t += 1
+            return np.zeros(2, np.float32), -float(np.sum((np.asarray(action) - 1.0) ** 2)), False, self.t >= 20, {}
+
+    if "AsymmetricToy-v0" not in gym.registry:
+        gym.register("AsymmetricToy-v0", entry_point=Toy, max_episode_steps=20)
+
+
+def test_asymmetric_action_bounds_are_rescaled(tmp_path):
+    from popsan_lite.envs import env_spec, make_env
+    _register_asymmetric()
+    env = make_env("AsymmetricToy-v0")
+    assert env_spec(env).act_limit == 1.0
+    env.reset(seed=0)
+    env.step(np.array([1.0, -1.0]))  # [-1, 1] maps onto [0, 2] x [-1, 3]: (2, -1) is inside
+    summary = train(make_config("td3", "popsan", "AsymmetricToy-v0", steps=200, start_steps=50, update_after=50,
+                                eval_every=200, eval_episodes=1, hidden=(16, 16)), tmp_path / "run", progress=False)
+    assert summary["steps"] == 200
 
 
 def test_missing_mujoco_is_reported(monkeypatch):
