@@ -5,9 +5,11 @@
   flattened). The paper: the learned encoder separates observations more than the fixed one.
 * ``receptive_fields``: for every output neuron of one action dimension, the joint density of
   (the neuron's firing rate, the action value) over real episodes, by kernel density estimation
-  with scikit-learn's ``KernelDensity``. Bandwidth rule (stated): each coordinate is standardised
-  to unit variance, then a Gaussian kernel of bandwidth Scott's factor n^(-1/(d+4)) = n^(-1/6)
-  for d = 2; densities are mapped back to the original units (divided by std_x * std_y).
+  with scikit-learn's ``KernelDensity``. Bandwidth rule (stated): each coordinate is divided by
+  its standard deviation, floored at ``min_scale`` = 0.1 (firing rates are multiples of 1/T, so
+  a nearly silent neuron would otherwise get a kernel narrower than anything the data resolve),
+  then a Gaussian kernel of bandwidth Scott's factor n^(-1/(d+4)) = n^(-1/6) for d = 2 is used;
+  densities are mapped back to the original units (divided by scale_x * scale_y).
 * ``episode_activity``: output firing rates and actions of a trained PopSAN on real episodes.
 """
 from __future__ import annotations
@@ -30,7 +32,7 @@ def scott_bandwidth(n: int, d: int = 2) -> float:
 
 
 def receptive_fields(activity: np.ndarray, action: np.ndarray, grid: int = 60, max_points: int = 4000,
-                     seed: int = 0) -> dict:
+                     seed: int = 0, min_scale: float = 0.1) -> dict:
     """KDE of (activity[:, i], action) for every neuron i; returns the grid and the densities.
 
     ``activity`` (n, neurons), firing rates in [0, 1]; ``action`` (n,). Densities are (neurons,
@@ -52,8 +54,7 @@ def receptive_fields(activity: np.ndarray, action: np.ndarray, grid: int = 60, m
     densities = []
     for i in range(activity.shape[1]):
         pts = np.column_stack([activity[:, i], action])
-        mean, std = pts.mean(0), pts.std(0)
-        std[std == 0] = 1.0  # a silent or saturated neuron: keep its unit scale
+        mean, std = pts.mean(0), np.maximum(pts.std(0), min_scale)
         kde = KernelDensity(kernel="gaussian", bandwidth=h).fit((pts - mean) / std)
         z = np.column_stack([gx.ravel(), gy.ravel()])
         dens = np.exp(kde.score_samples((z - mean) / std)) / (std[0] * std[1])

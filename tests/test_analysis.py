@@ -100,13 +100,24 @@ def test_kde_matches_the_hand_formula():
     h = scott_bandwidth(50)
     assert h == pytest.approx(50 ** (-1 / 6))
     pts = np.column_stack([act[:, 0], a])
-    mean, std = pts.mean(0), pts.std(0)
+    mean, std = pts.mean(0), np.maximum(pts.std(0), 0.1)
     z = (np.array([out["activity_grid"][2], out["action_grid"][3]]) - mean) / std
     u = (pts - mean) / std
     by_hand = np.mean(np.exp(-((u - z) ** 2).sum(1) / (2 * h * h))) / (2 * math.pi * h * h) / (std[0] * std[1])
     assert out["density"][0, 3, 2] == pytest.approx(by_hand, rel=1e-6)
     with pytest.raises(ValueError, match="activity must be"):
         receptive_fields(act[:, 0], a)
+
+
+def test_kde_of_a_nearly_silent_neuron_is_still_a_density():
+    rng = np.random.default_rng(1)
+    act = np.zeros((2000, 1))
+    act[rng.choice(2000, 10, replace=False), 0] = 0.2  # fires once in 5 steps, 10 times in 2000
+    out = receptive_fields(act, rng.normal(size=2000), grid=60)
+    dx = out["activity_grid"][1] - out["activity_grid"][0]
+    dy = out["action_grid"][1] - out["action_grid"][0]
+    mass = out["density"][0].sum() * dx * dy
+    assert 0.3 < mass < 1.0  # about half the mass lies below rate 0, outside the window
 
 
 def write_run(root, name, algo, actor, env, seed, rows, **cfg):
