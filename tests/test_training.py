@@ -232,3 +232,16 @@ def test_evaluate_command_prints_json(tmp_path, capsys):
     assert main(["evaluate", str(tmp_path / "run"), "--episodes", "2"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["episodes"] == 2 and set(out) >= {"mean_return", "std_return"}
+
+
+def test_population_ablation_flags_reach_config_and_network(tmp_path):
+    out = tmp_path / "run"
+    assert main(["train", "--actor", "popsan", "--env", "Pendulum-v1", "--steps", "200", "--start-steps", "100",
+                 "--update-after", "100", "--eval-every", "200", "--eval-episodes", "1", "--hidden", "16", "16",
+                 "--in-pop", "3", "--out-pop", "2", "--fixed-encoder", "--quiet", "--out", str(out)]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert (config["in_pop"], config["out_pop"], config["fixed_encoder"]) == (3, 2, True)
+    _, _, agent, _ = load_policy(out)
+    net = agent.actor
+    assert net.encoder.mu.shape == (3, 3) and net.decoder.weight.shape == (1, 2)
+    assert torch.equal(net.encoder.mu[0], torch.linspace(-3, 3, 3))  # fixed: never trained
