@@ -97,7 +97,8 @@ class Counters:
     synaptic_ops: int = 0  # every spike times its fan-out, bias-neuron spikes included
     neuron_updates_active: int = 0  # compartment updates in a step where the neuron spiked
     neuron_updates_inactive: int = 0
-    spikes: int = 0  # spike messages sent on the chip (encoder, bias and LIF neurons)
+    spikes: int = 0  # spike messages sent on the chip: encoder, bias neurons, hidden LIF layers
+    output_spikes: int = 0  # the output layer's spikes, sent off the chip to the host
     current_wraps: int = 0  # 24-bit overflows of u (wrapped)
     voltage_saturations: int = 0  # 24-bit overflows of v (saturated)
     per_layer_spikes: list = field(default_factory=list)
@@ -106,6 +107,7 @@ class Counters:
         n = max(self.inferences, 1)
         return {"synaptic_ops": self.synaptic_ops / n, "neuron_updates_active": self.neuron_updates_active / n,
                 "neuron_updates_inactive": self.neuron_updates_inactive / n, "spikes": self.spikes / n,
+                "output_spikes": self.output_spikes / n,
                 "current_wraps": self.current_wraps, "voltage_saturations": self.voltage_saturations}
 
 
@@ -200,6 +202,10 @@ class LoihiPopSAN:
         c.neuron_updates_active += fired
         c.neuron_updates_inactive += o.size - fired
         c.per_layer_spikes[k + 1] += fired
+        if k < len(self.layers) - 1:
+            c.spikes += fired  # delivered on the chip to the next layer
+        else:
+            c.output_spikes += fired  # read out by the host
 
     # -- the chip ------------------------------------------------------------------------
     def run(self, s) -> dict:

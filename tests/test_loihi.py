@@ -130,7 +130,8 @@ def test_operation_counters_hand_case():
     assert c.synaptic_ops == expected_syn
     assert c.neuron_updates_active == h.sum() + o.sum()
     assert c.neuron_updates_active + c.neuron_updates_inactive == T * (n_h + n_out)
-    assert c.spikes == x.sum() + 2 * T  # encoder spikes and the two bias neurons (output spikes go to the host)
+    assert c.spikes == x.sum() + h.sum() + 2 * T  # encoder, hidden layer and the two bias neurons
+    assert c.output_spikes == o.sum()  # the output layer's spikes go to the host
 
 
 def test_energy_model_arithmetic():
