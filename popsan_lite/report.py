@@ -142,9 +142,7 @@ def smooth(y: np.ndarray, window: int = 3) -> np.ndarray:
 
 
 def write_report(root, out, window: int = 3) -> dict:
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # object API: leaves the caller's backend alone
 
     from .config import UsageError
 
@@ -167,7 +165,8 @@ def write_report(root, out, window: int = 3) -> dict:
     agg = aggregate(runs)
     figures = []
     for algo, env in sorted({(k[0], k[2]) for k in agg}):
-        fig, ax = plt.subplots(figsize=(6.5, 3.8))
+        fig = Figure(figsize=(6.5, 3.8))
+        ax = fig.subplots()
         for (a, label, e), g in sorted(agg.items()):
             if (a, e) != (algo, env):
                 continue
@@ -182,7 +181,6 @@ def write_report(root, out, window: int = 3) -> dict:
         path = out / f"curves_{algo}_{env}.png"
         b = io.BytesIO()
         fig.savefig(b, format="png", dpi=100)
-        plt.close(fig)
         atomic_write_bytes(path, b.getvalue())
         figures.append(str(path))
     return {"runs": len(runs), "groups": len(agg), "table_csv": str(out / "table2.csv"),

@@ -75,14 +75,15 @@ def load_checkpoint(path: Path, map_location="cpu") -> dict:
 
 
 def plot_curve(path: Path, rows: list[list], title: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    """``curve.png``, drawn with matplotlib's object API: no pyplot, so the caller's backend (a
+    notebook's inline figures, say) is left alone."""
+    from matplotlib.figure import Figure
 
     steps = np.array([r[0] for r in rows])
     mean = np.array([r[1] for r in rows])
     std = np.array([r[2] for r in rows])
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
     ax.plot(steps, mean, marker="o", ms=3)
     ax.fill_between(steps, mean - 0.5 * std, mean + 0.5 * std, alpha=0.3, label="mean +- std/2")
     ax.set_xlabel("environment steps")
@@ -92,7 +93,6 @@ def plot_curve(path: Path, rows: list[list], title: str) -> None:
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
 
 
