@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import TrainConfig, default_encoding
+from .config import TrainConfig, make_config
 from .runs import atomic_write_bytes, read_progress
 
 PAPER_TABLE2 = {  # paper Table 2: max average reward over 10 models (std across models)
@@ -38,23 +38,34 @@ PAPER_TABLE2 = {  # paper Table 2: max average reward over 10 models (std across
 }
 
 
+# Fields that do not make a different method: the schedule, the budget and bookkeeping.
+NOT_A_VARIANT = {"algo", "actor", "env", "steps", "seed", "device", "threads", "start_steps", "update_after",
+                 "eval_every", "eval_episodes", "version", "commit", "command", "max_ep_len", "replay_size"}
+SHORT = {"timesteps": "T", "fixed_encoder": "fixed encoder"}
+
+
 def variant(cfg: TrainConfig) -> str:
-    """A readable label of what distinguishes a run (seed excluded)."""
+    """A readable label of what distinguishes a run: its actor, plus every hyperparameter that
+    differs from the paper's default for its algorithm, actor and task (seed and schedule excluded).
+    RateSAN always shows its T (Fig. 4 compares T = 5, 15, 25)."""
     names = {"popsan": "PopSAN", "mlp": "deep actor", "ratesan": "RateSAN", "popmlp": "DNN (PopSAN architecture)"}
-    label = names[cfg.actor]
+    default = make_config(cfg.algo, cfg.actor, cfg.env)
     extras = []
-    if cfg.actor in ("popsan", "ratesan") and (cfg.timesteps != 5 or cfg.actor == "ratesan"):
-        extras.append(f"T={cfg.timesteps}")
-    if cfg.actor in ("popsan", "popmlp"):
-        if cfg.in_pop != 10:
-            extras.append(f"in_pop={cfg.in_pop}")
-        if cfg.out_pop != 10:
-            extras.append(f"out_pop={cfg.out_pop}")
-        if cfg.fixed_encoder:
-            extras.append("fixed encoder")
-    if cfg.actor == "popsan" and cfg.encoding != default_encoding(cfg.algo, cfg.env):
-        extras.append(f"{cfg.encoding} encoding")
-    return label + (f" ({', '.join(extras)})" if extras else "")
+    for name, value in cfg.to_dict().items():
+        if name in NOT_A_VARIANT or value == default.to_dict()[name]:
+            if not (cfg.actor == "ratesan" and name == "timesteps"):
+                continue
+        if cfg.actor not in ("popsan", "ratesan") and name in ("timesteps", "encoding", "backward", "detach_reset"):
+            continue  # spiking-only options carry no meaning for the deep actors
+        if name == "log_std_lr" and cfg.algo != "sac":
+            continue  # only SAC reads it (PPO's log-std trains at actor_lr)
+        if name == "fixed_encoder":
+            extras.append("fixed encoder") if value else None
+        elif name in ("encoding",):
+            extras.append(f"{value} encoding")
+        else:
+            extras.append(f"{SHORT.get(name, name)}={value if not isinstance(value, list) else tuple(value)}")
+    return names[cfg.actor] + (f" ({', '.join(e for e in extras if e)})" if extras else "")
 
 
 def find_runs(root) -> list[dict]:

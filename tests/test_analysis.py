@@ -156,3 +156,14 @@ def test_report_aggregation_exact_maxima_std_and_missing_cells(tmp_path):
     out = write_report(tmp_path, tmp_path / "report")
     assert (tmp_path / "report" / "table2.md").read_text().startswith("| method |")
     assert len(out["figures"]) == 2  # td3 on Hopper, td3 on HalfCheetah
+
+
+def test_report_labels_every_non_default_hyperparameter(tmp_path):
+    from popsan_lite.report import variant
+    assert variant(make_config("ppo", "popsan", "InvertedPendulum-v5")) == "PopSAN"
+    assert variant(make_config("ppo", "popsan", "InvertedPendulum-v5", actor_lr=1e-4)) == "PopSAN (actor_lr=0.0001)"
+    assert variant(make_config("td3", "popsan", "Hopper-v5", seed=10, steps=5, eval_every=7)) == "PopSAN"
+    assert variant(make_config("td3", "popsan", "Hopper-v5", encoding="deterministic")) == "PopSAN (deterministic encoding)"
+    assert variant(make_config("td3", "ratesan", "Pendulum-v1")) == "RateSAN (T=5)"
+    assert variant(make_config("td3", "popsan", "Pendulum-v1", fixed_encoder=True, out_pop=2)) == "PopSAN (out_pop=2, fixed encoder)"
+    assert variant(make_config("td3", "mlp", "Pendulum-v1", hidden=(64, 64))) == "deep actor (hidden=(64, 64))"
