@@ -41,6 +41,9 @@ def case_key(algo, actor, env, opts) -> str:
 
 def learn(out="runs/bench", quick: bool = False, only=None, threads: int = 1) -> dict:
     """Train every case (or those whose key starts with one of ``only``) and report the levels."""
+    # One process trains for an hour or more: import every algorithm now, so that code edited
+    # meanwhile can never be mixed into a later case.
+    from . import ppo, sac, td3  # noqa: F401
     from .train import train
 
     out = Path(out)
