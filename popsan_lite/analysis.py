@@ -63,8 +63,7 @@ def receptive_fields(activity: np.ndarray, action: np.ndarray, grid: int = 60, m
 
 
 @torch.no_grad()
-def episode_activity(net, normalizer, env, episodes: int = 3, run_seed: int = 0, post=lambda a: a,
-                     normalize: bool = True) -> dict:
+def episode_activity(net, normalizer, env, episodes: int = 3, run_seed: int = 0, post=lambda a: a) -> dict:
     """Output-population firing rates (steps, act_dim, out_pop) and actions (steps, act_dim)."""
     from .envs import EVAL_STREAM, episode_seed
 
@@ -73,9 +72,7 @@ def episode_activity(net, normalizer, env, episodes: int = 3, run_seed: int = 0,
         obs, _ = env.reset(seed=episode_seed(run_seed, EVAL_STREAM, i))
         done = False
         while not done:
-            s = torch.as_tensor(np.asarray(obs), dtype=torch.float32).unsqueeze(0)
-            s = normalizer(s) if normalize else s
-            a, spikes = net(s, return_spikes=True)
+            a, spikes = net(normalizer.observe(obs), return_spikes=True)
             out = list(spikes.values())[-1].mean(0)[0]  # firing rate of every output neuron
             act = post(a[0].numpy())
             rates.append(out.view(net.act_dim, -1).numpy())

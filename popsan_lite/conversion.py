@@ -23,7 +23,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
 import torch
 from torch import nn
 
@@ -86,7 +85,7 @@ def convert(actor: PopMLPActor, maxima, factor: float = 1.0, timesteps: int = 5,
     return net
 
 
-def training_observations(run_dir, cfg, normalizer, limit: int = 20_000) -> torch.Tensor:
+def training_observations(run_dir, normalizer, limit: int = 20_000) -> torch.Tensor:
     """Normalised training observations: the replay buffer of an off-policy run's checkpoint."""
     from .runs import load_checkpoint
 
@@ -95,8 +94,7 @@ def training_observations(run_dir, cfg, normalizer, limit: int = 20_000) -> torc
     if "obs" not in replay or replay["obs"].numel() == 0:
         raise ValueError(f"{run_dir} has no replay buffer to record activation maxima from "
                          "(convert needs a run trained with td3, ddpg or sac)")
-    obs = replay["obs"][-limit:]
-    return normalizer(obs) if cfg.normalize_obs else obs
+    return normalizer(replay["obs"][-limit:])
 
 
 def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int = 10, factors=FACTORS) -> dict:
@@ -115,15 +113,14 @@ def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int 
     actor = agent.actor if cfg.algo != "sac" else None
     if actor is None:
         raise UsageError("conversion of SAC's stochastic actor is not supported; use td3 or ddpg")
-    obs = training_observations(run_dir, cfg, normalizer)
+    obs = training_observations(run_dir, normalizer)
     maxima = activation_maxima(actor, obs)
     env = make_env(cfg.env, cfg.max_ep_len)
 
     def policy(net):
         def act(o):
-            s = torch.as_tensor(np.asarray(o), dtype=torch.float32).unsqueeze(0)
             with torch.no_grad():
-                return net(normalizer(s) if cfg.normalize_obs else s)[0].numpy()
+                return net(normalizer.observe(o))[0].numpy()
         return act
 
     dnn = evaluate(policy(actor), env, episodes, cfg.seed)

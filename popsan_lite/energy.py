@@ -87,9 +87,7 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0) -> dict:
     env = make_env(cfg.env, cfg.max_ep_len)
 
     def act(obs):
-        s = torch.as_tensor(np.asarray(obs), dtype=torch.float32).unsqueeze(0)
-        s = normalizer(s) if cfg.normalize_obs else s
-        return post(sim(s[0].numpy())[0]).astype(np.float32)
+        return post(sim(normalizer.observe(obs)[0].numpy())[0]).astype(np.float32)
 
     returns = evaluate(act, env, episodes, cfg.seed)
     env.close()

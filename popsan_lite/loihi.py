@@ -273,22 +273,18 @@ def loihi_report(run_dir, episodes: int = 10, options: LoihiOptions | None = Non
     sim = LoihiPopSAN(net, options, seed=cfg.seed)
     env = make_env(cfg.env, cfg.max_ep_len)
 
-    def normalise(obs):
-        s = torch.as_tensor(np.asarray(obs), dtype=torch.float32).unsqueeze(0)
-        return normalizer(s) if cfg.normalize_obs else s
-
     def act_float(obs):
         with torch.no_grad():
-            return post(net(normalise(obs))[0].numpy())
+            return post(net(normalizer.observe(obs))[0].numpy())
 
     def act_loihi(obs):
-        return post(sim(normalise(obs)[0].numpy())[0]).astype(np.float32)
+        return post(sim(normalizer.observe(obs)[0].numpy())[0]).astype(np.float32)
 
     torch.manual_seed(cfg.seed)
     float_returns = evaluate(act_float, env, episodes, cfg.seed)
     loihi_returns = evaluate(act_loihi, env, episodes, cfg.seed)
     obs, _ = env.reset(seed=0)
-    speed = sim.inferences_per_second(normalise(obs)[0].numpy(), seconds=1.0)
+    speed = sim.inferences_per_second(normalizer.observe(obs)[0].numpy(), seconds=1.0)
     env.close()
     c = sim.counters
     result = {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "episodes": episodes,

@@ -7,6 +7,7 @@ the fast path, ``bptt.py``) or the step-by-step reference loop differentiated by
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -33,6 +34,14 @@ def check_obs(obs: torch.Tensor, obs_dim: int, who: str) -> torch.Tensor:
         raise ValueError(f"{who} got an observation with NaN or infinite values; check the "
                          "environment (or the normaliser) that produced it")
     return obs
+
+
+def check_actor_options(timesteps: int, output: str) -> None:
+    """The options every spiking actor shares (PopSAN, RateSAN)."""
+    if timesteps < 1:
+        raise ValueError(f"timesteps must be at least 1, got {timesteps}")
+    if output not in OUTPUTS:
+        raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
 
 
 class SpikingMLP(nn.Module):
@@ -94,10 +103,7 @@ class PopSAN(nn.Module):
                  backward: str = "manual", detach_reset: bool = True, reset: str = "hard",
                  d_c: float = D_C, d_v: float = D_V, v_th: float = V_TH, window: float = WINDOW):
         super().__init__()
-        if timesteps < 1:
-            raise ValueError(f"timesteps must be at least 1, got {timesteps}")
-        if output not in OUTPUTS:
-            raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
+        check_actor_options(timesteps, output)
         if obs_dim < 1 or act_dim < 1:
             raise ValueError(f"obs_dim and act_dim must be positive, got {obs_dim}, {act_dim}")
         self.obs_dim, self.act_dim, self.timesteps = obs_dim, act_dim, timesteps
@@ -174,19 +180,24 @@ class ObsNormalizer(nn.Module):
     """Running mean/variance normaliser: ``s = clip((o - mean) / sqrt(var + 1e-8), -3, 3)``.
 
     Statistics are buffers (saved in the state dict) updated with ``update(batch)`` by the
-    parallel-variance formula of Chan et al.; ``forward`` only normalises.
+    parallel-variance formula of Chan et al.; ``forward`` only normalises. ``enabled=False``
+    (the run's ``--no-normalize-obs``) makes both a no-op, so callers never check the option.
     """
 
-    def __init__(self, obs_dim: int, clip: float = 3.0, eps: float = 1e-8):
+    def __init__(self, obs_dim: int, clip: float = 3.0, eps: float = 1e-8, enabled: bool = True):
         super().__init__()
-        self.obs_dim, self.clip, self.eps = obs_dim, clip, eps
+        self.obs_dim, self.clip, self.eps, self.enabled = obs_dim, clip, eps, enabled
         self.register_buffer("count", torch.zeros((), dtype=torch.float64))
         self.register_buffer("mean", torch.zeros(obs_dim, dtype=torch.float64))
         self.register_buffer("var", torch.ones(obs_dim, dtype=torch.float64))
 
     @torch.no_grad()
-    def update(self, obs: torch.Tensor) -> None:
-        obs = check_obs(torch.as_tensor(obs), self.obs_dim, "ObsNormalizer").to(torch.float64)
+    def update(self, obs) -> None:
+        """Fold a batch of raw observations (array or tensor, (obs_dim,) or (B, obs_dim)) in."""
+        if not self.enabled:
+            return
+        obs = torch.as_tensor(obs, device=self.mean.device).reshape(-1, self.obs_dim)
+        obs = check_obs(obs, self.obs_dim, "ObsNormalizer").to(torch.float64)
         n = obs.shape[0]
         b_mean, b_var = obs.mean(0), obs.var(0, unbiased=False)
         total = self.count + n
@@ -196,8 +207,15 @@ class ObsNormalizer(nn.Module):
         self.var.copy_(m2 / total)
         self.count.copy_(total)
 
+    def observe(self, obs) -> torch.Tensor:
+        """Raw observation(s), an array or tensor of shape (obs_dim,) or (B, obs_dim), as the
+        normalised float32 batch the networks take, on this normaliser's device."""
+        return self(torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.mean.device))
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         obs = check_obs(obs, self.obs_dim, "ObsNormalizer")
+        if not self.enabled:
+            return obs
         std = torch.sqrt(self.var + self.eps).to(obs.dtype)
         s = (obs - self.mean.to(obs.dtype)) / std
         return s.clamp(-self.clip, self.clip)

@@ -115,22 +115,22 @@ def train_ppo(run, ckpt=None) -> None:
         log.load_state_dict(ckpt["episodes"])
         obs = np.stack([log.replay(vec.envs[i], i) for i in range(n)])
     else:
-        run.normalizer_update(obs)
+        run.normalizer.update(obs)
     limit = run.spec.act_limit
     while run.step < cfg.steps:
         buf = {k: [] for k in ("obs", "act", "logp", "val", "rew", "next_val", "ended")}
         for _ in range(steps):
-            s = run.normalize(obs)
+            s = run.normalizer.observe(obs)
             with torch.no_grad():
                 mean = agent.actor_(s)
                 a = mean + agent.log_std.exp() * torch.randn_like(mean)
                 logp, val = agent.log_prob(mean, a), agent.critic(s)
             a_env = a.clamp(-limit, limit).cpu().numpy()
             obs2, rew, term, trunc, _ = vec.step(a_env)
-            run.normalizer_update(obs2)
+            run.normalizer.update(obs2)
             ended = term | trunc
             with torch.no_grad():
-                next_val = agent.critic(run.normalize(obs2)) * torch.as_tensor(~term, dtype=torch.float32, device=dev)
+                next_val = agent.critic(run.normalizer.observe(obs2)) * torch.as_tensor(~term, dtype=torch.float32, device=dev)
             for i in range(n):
                 log.record(i, a_env[i])
             if ended.any():
@@ -139,7 +139,7 @@ def train_ppo(run, ckpt=None) -> None:
                 seeds = [log.seed(i) if ended[i] else None for i in range(n)]
                 reset_obs, _ = vec.reset(seed=seeds, options={"reset_mask": ended})
                 obs2 = np.where(ended[:, None], reset_obs, obs2)
-                run.normalizer_update(reset_obs[ended])
+                run.normalizer.update(reset_obs[ended])
             for key, value in (("obs", s), ("act", a), ("logp", logp), ("val", val), ("next_val", next_val),
                                ("rew", torch.as_tensor(rew, dtype=torch.float32, device=dev)),
                                ("ended", torch.as_tensor(ended, dtype=torch.float32, device=dev))):

@@ -18,7 +18,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .networks import OUTPUTS, SpikingMLP, check_obs
+from .networks import SpikingMLP, check_actor_options, check_obs
 from .neurons import D_C, D_V, V_TH, WINDOW
 
 
@@ -28,10 +28,7 @@ class RateSAN(nn.Module):
                  detach_reset: bool = True, d_c: float = D_C, d_v: float = D_V, v_th: float = V_TH,
                  window: float = WINDOW):
         super().__init__()
-        if timesteps < 1:
-            raise ValueError(f"timesteps must be at least 1, got {timesteps}")
-        if output not in OUTPUTS:
-            raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
+        check_actor_options(timesteps, output)
         self.obs_dim, self.act_dim, self.timesteps = obs_dim, act_dim, timesteps
         self.act_limit, self.output = float(act_limit), output
         self.snn = SpikingMLP([2 * obs_dim, *hidden, 2 * act_dim], d_c, d_v, v_th, window, "hard",

@@ -80,7 +80,7 @@ class Run:
         self.eval_env = make_env(cfg.env, cfg.max_ep_len)
         self.spec: EnvSpec = env_spec(self.eval_env)
         self.agent = build_agent(cfg, self.spec)
-        self.normalizer = ObsNormalizer(self.spec.obs_dim).to(self.agent.device)
+        self.normalizer = ObsNormalizer(self.spec.obs_dim, enabled=cfg.normalize_obs).to(self.agent.device)
         self.rows: list[list] = []
         self.step, self.wall_before = 0, 0.0
         if self.ckpt is not None:
@@ -97,19 +97,8 @@ class Run:
         self.bar = None  # the tqdm bar, set by train()
 
     # -- observations ----------------------------------------------------------------------
-    def normalize(self, obs) -> torch.Tensor:
-        """Raw observation(s) -> normalised float32 batch on the agent's device."""
-        s = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.agent.device)
-        if s.dim() == 1:
-            s = s.unsqueeze(0)
-        return self.normalizer(s) if self.cfg.normalize_obs else s
-
-    def normalizer_update(self, obs) -> None:
-        if self.cfg.normalize_obs:
-            self.normalizer.update(torch.as_tensor(np.asarray(obs), device=self.agent.device).reshape(-1, self.spec.obs_dim))
-
     def act_deterministic(self, obs: np.ndarray) -> np.ndarray:
-        return self.agent.act(self.normalize(obs), deterministic=True)[0].cpu().numpy()
+        return self.agent.act(self.normalizer.observe(obs), deterministic=True)[0].cpu().numpy()
 
     # -- progress, evaluation and checkpoints ----------------------------------------------
     def wall(self) -> float:
@@ -166,28 +155,28 @@ def train_off_policy(run: Run, ckpt: dict | None = None) -> None:
         obs = log.replay(env)
     else:
         obs, _ = env.reset(seed=log.seed())
-        run.normalizer_update(obs)
+        run.normalizer.update(obs)
     limit = spec.act_limit
     while run.step < cfg.steps:
         if run.step < cfg.start_steps:
             act = ((torch.rand(spec.act_dim) * 2.0 - 1.0) * limit).numpy()
         else:
-            act = agent.act(run.normalize(obs))[0].cpu().numpy()
+            act = agent.act(run.normalizer.observe(obs))[0].cpu().numpy()
         obs2, rew, terminated, truncated, _ = env.step(act)
         log.record(0, act)
-        run.normalizer_update(obs2)
+        run.normalizer.update(obs2)
         buf.add(obs, act, rew, obs2, terminated)  # truncation is not a terminal state
         obs = obs2
         if terminated or truncated:
             log.next_episode()
             obs, _ = env.reset(seed=log.seed())
-            run.normalizer_update(obs)
+            run.normalizer.update(obs)
         run.advance()
         if run.step >= cfg.update_after and run.step % cfg.update_every == 0:
             for _ in range(cfg.update_every):
                 batch = buf.sample(cfg.batch_size)
                 batch = {k: v.to(agent.device) for k, v in batch.items()}
-                batch["obs"], batch["next_obs"] = run.normalize(batch["obs"]), run.normalize(batch["next_obs"])
+                batch["obs"], batch["next_obs"] = run.normalizer(batch["obs"]), run.normalizer(batch["next_obs"])
                 agent.update(batch)
         if run.eval_due() or run.step >= cfg.steps:
             run.evaluate_and_checkpoint({"replay": buf.state_dict(), "episodes": log.state_dict()})
@@ -229,7 +218,7 @@ def load_policy(run_dir):
     spec = EnvSpec(**ckpt["spec"])
     agent = build_agent(cfg, spec)
     agent.load_state_dict(ckpt["agent"])
-    normalizer = ObsNormalizer(spec.obs_dim)
+    normalizer = ObsNormalizer(spec.obs_dim, enabled=cfg.normalize_obs)
     normalizer.load_state_dict(ckpt["normalizer"])
     return cfg, spec, agent, normalizer
 
@@ -240,9 +229,7 @@ def evaluate_run(run_dir, episodes: int = 10, seed: int | None = None) -> dict:
     env = make_env(cfg.env, cfg.max_ep_len)
 
     def act(obs):
-        s = torch.as_tensor(np.asarray(obs), dtype=torch.float32).unsqueeze(0)
-        s = normalizer(s) if cfg.normalize_obs else s
-        return agent.act(s, deterministic=True)[0].numpy()
+        return agent.act(normalizer.observe(obs), deterministic=True)[0].numpy()
     returns = evaluate(act, env, episodes, cfg.seed if seed is None else seed)
     env.close()
     return {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "actor": cfg.actor, "episodes": episodes,

@@ -83,3 +83,17 @@ def test_normaliser_running_statistics_and_clip():
     restored = ObsNormalizer(2)
     restored.load_state_dict(norm.state_dict())
     assert torch.equal(restored.mean, norm.mean)
+
+
+def test_normaliser_observe_and_disabled_passthrough():
+    import numpy as np
+    norm = ObsNormalizer(2)
+    norm.update(np.array([[1.0, 2.0], [3.0, 6.0]]))
+    s = norm.observe(np.array([2.0, 4.0]))  # a raw numpy observation -> a (1, 2) float32 batch
+    assert s.dtype == torch.float32 and s.shape == (1, 2) and torch.allclose(s, torch.zeros(1, 2), atol=1e-4)
+    off = ObsNormalizer(2, enabled=False)
+    off.update(np.array([[10.0, 20.0]]))
+    assert off.count.item() == 0  # --no-normalize-obs: nothing accumulates
+    assert torch.equal(off.observe(np.array([5.0, -7.0])), torch.tensor([[5.0, -7.0]]))
+    with pytest.raises(ValueError, match="NaN"):
+        off.observe(np.array([float("nan"), 0.0]))
