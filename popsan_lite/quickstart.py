@@ -11,8 +11,8 @@ import json
 import time
 from pathlib import Path
 
-from .config import make_config
-from .train import train
+from .rl.config import make_config
+from .rl.train import train
 
 ENV, STEPS, THRESHOLD = "Pendulum-v1", 12_000, -300.0
 
@@ -24,7 +24,8 @@ def quickstart(out="runs/quickstart", threads: int = 2) -> int:
     print(f"Training PopSAN-TD3 on {ENV} for {STEPS:,} steps (paper hyperparameters, {threads} threads) into {out}/")
     start = time.perf_counter()
     resume = (out / "checkpoint.pt").exists()
-    summary = train(cfg if not resume else None, out, resume=resume)
+    summary = train(cfg if not resume else None, out, resume=resume,
+                    command=f"python -m popsan_lite quickstart --out {out} --threads {threads}")
     minutes = (time.perf_counter() - start) / 60
     print(json.dumps(summary, indent=2))
     ok = summary["final_return"] >= THRESHOLD

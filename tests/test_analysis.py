@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from popsan_lite.analysis import encoder_separation, receptive_fields, scott_bandwidth
-from popsan_lite.coding import PopulationEncoder
-from popsan_lite.config import make_config
-from popsan_lite.conversion import PopMLPActor, activation_maxima, convert
-from popsan_lite.ratesan import RateSAN
-from popsan_lite.report import aggregate, find_runs, table, write_report
+from popsan_lite.study.analysis import encoder_separation, receptive_fields, scott_bandwidth
+from popsan_lite.snn.coding import PopulationEncoder
+from popsan_lite.rl.config import make_config
+from popsan_lite.study.conversion import PopMLPActor, activation_maxima, convert
+from popsan_lite.snn.ratesan import RateSAN
+from popsan_lite.study.report import aggregate, find_runs, table, write_report
 
 
 def test_ratesan_input_coding_hand_case():
@@ -47,7 +47,7 @@ def test_ratesan_rates_and_gradients():
 
 
 def test_ratesan_trains_as_an_actor(tmp_path):
-    from popsan_lite.train import train
+    from popsan_lite.rl.train import train
     cfg = make_config("td3", "ratesan", "Pendulum-v1", steps=300, start_steps=100, update_after=100,
                       eval_every=300, eval_episodes=1, hidden=(32, 32), timesteps=15)
     assert cfg.actor_lr == 1e-4  # the spiking actors' learning rate
@@ -154,12 +154,12 @@ def test_report_aggregation_exact_maxima_std_and_missing_cells(tmp_path):
     conv = {r["method"]: r for r in rows}["TD3 DNN-SNN (5, H, GPU)"]
     assert conv["Hopper-v5"] == "42.0 (σ 0.0)" and conv["Hopper-v5 paper (-v3)"] == "996 (σ 683)"
     out = write_report(tmp_path, tmp_path / "report")
-    assert (tmp_path / "report" / "table2.md").read_text().startswith("| method |")
+    assert (tmp_path / "report" / "table1.md").read_text().startswith("| method |")
     assert len(out["figures"]) == 2  # td3 on Hopper, td3 on HalfCheetah
 
 
 def test_report_labels_every_non_default_hyperparameter(tmp_path):
-    from popsan_lite.report import variant
+    from popsan_lite.study.report import variant
     assert variant(make_config("ppo", "popsan", "InvertedPendulum-v5")) == "PopSAN"
     assert variant(make_config("ppo", "popsan", "InvertedPendulum-v5", actor_lr=1e-4)) == "PopSAN (actor_lr=0.0001)"
     assert variant(make_config("td3", "popsan", "Hopper-v5", seed=10, steps=5, eval_every=7)) == "PopSAN"

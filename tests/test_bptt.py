@@ -3,8 +3,8 @@ import pytest
 import torch
 
 from popsan_lite import PopSAN
-from popsan_lite.bptt import spiking_mlp
-from popsan_lite.networks import SpikingMLP
+from popsan_lite.snn.bptt import spiking_mlp
+from popsan_lite.snn.networks import SpikingMLP
 
 
 def pair(seed, **kwargs):

@@ -4,7 +4,7 @@ import math
 import pytest
 import torch
 
-from popsan_lite.coding import (GaussianStimulation, PopulationDecoder, PopulationEncoder,
+from popsan_lite.snn.coding import (GaussianStimulation, PopulationDecoder, PopulationEncoder,
                                 deterministic_spikes, initial_means)
 
 

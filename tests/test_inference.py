@@ -4,10 +4,10 @@ import pytest
 import torch
 
 from popsan_lite import PopSAN
-from popsan_lite.config import make_config
-from popsan_lite.envs import EnvSpec
-from popsan_lite.inference import NumpyPopSAN
-from popsan_lite.td3 import TD3
+from popsan_lite.rl.config import make_config
+from popsan_lite.rl.envs import EnvSpec
+from popsan_lite.snn.inference import NumpyPopSAN
+from popsan_lite.rl.td3 import TD3
 
 
 @pytest.mark.parametrize("seed, sizes", [(0, (17, 6, (256, 256))), (1, (3, 1, (64, 32))), (2, (11, 3, (128, 128)))])
@@ -41,17 +41,33 @@ def test_raw_output_and_refusals():
         NumpyPopSAN(PopSAN(4, 2, reset="soft"))
 
 
-def test_agent_uses_the_fast_path_and_refreshes_it_after_updates():
+def test_agent_fast_path_follows_every_weight_change():
+    """The NumPy copy is keyed on the parameters' version counters: weights changed anywhere (an
+    update, an in-place edit outside update(), load_state_dict) reach the next action."""
     torch.manual_seed(0)
     spec = EnvSpec("Pendulum-v1", 3, 1, 2.0, 200)
     agent = TD3(make_config("td3", "popsan", hidden=(32, 32)), spec)
     s = torch.randn(1, 3)
-    assert agent.single_obs_net(agent.actor, s) is not None
-    assert torch.allclose(agent.act(s, deterministic=True), agent.actor(s), atol=1e-6)
+
+    def both():
+        with torch.no_grad():
+            return agent.act(s, deterministic=True), agent.actor(s)
+    fast, ref = both()
+    assert agent.fast_actor._copy is not None  # the NumPy path was used
+    assert torch.allclose(fast, ref, atol=1e-6)
+    with torch.no_grad():  # outside update(): an in-place edit of one weight
+        agent.actor.decoder.bias.add_(0.3)
+    fast2, ref2 = both()
+    assert not torch.allclose(fast2, fast) and torch.allclose(fast2, ref2, atol=1e-6)
+    other = TD3(make_config("td3", "popsan", hidden=(32, 32), seed=1), spec)
+    agent.actor.load_state_dict(other.actor.state_dict())
+    fast3, ref3 = both()
+    assert not torch.allclose(fast3, fast2) and torch.allclose(fast3, ref3, atol=1e-6)
     batch = {"obs": torch.randn(8, 3), "act": torch.rand(8, 1), "rew": torch.randn(8),
              "next_obs": torch.randn(8, 3), "done": torch.zeros(8)}
     agent.update(batch)
-    agent.update(batch)  # policy delay 2: the actor changed
-    assert torch.allclose(agent.act(s, deterministic=True), agent.actor(s), atol=1e-6)
+    agent.update(batch)  # policy delay 2: one fused-Adam actor step
+    fast4, ref4 = both()
+    assert not torch.equal(fast4, fast3) and torch.allclose(fast4, ref4, atol=1e-6)
     with pytest.raises(ValueError, match="NaN"):
         agent.act(torch.tensor([[0.0, float("nan"), 0.0]]), deterministic=True)

@@ -6,10 +6,10 @@ import pytest
 import torch
 
 from popsan_lite import PopSAN
-from popsan_lite.energy import dnn_energy_uj, loihi_energy_uj, mlp_macs
-from popsan_lite.loihi import (UV_LIMIT, LoihiOptions, LoihiPopSAN, MappedLayer, integer_decay,
+from popsan_lite.neuromorphic.energy import dnn_energy_uj, loihi_energy_uj, mlp_macs
+from popsan_lite.neuromorphic.loihi import (UV_LIMIT, LoihiOptions, LoihiPopSAN, MappedLayer, integer_decay,
                                map_layer)
-from popsan_lite.nir_export import from_nir, to_nir
+from popsan_lite.neuromorphic.nir import from_nir, to_nir
 
 
 def trained_like(seed=0, obs_dim=5, act_dim=2, hidden=(48, 40), dyadic=False):
@@ -162,8 +162,8 @@ def test_nir_round_trip_gives_the_same_actions(tmp_path):
 
 def test_commands_on_a_trained_run(tmp_path, capsys):
     from popsan_lite.cli import main
-    from popsan_lite.config import make_config
-    from popsan_lite.train import train
+    from popsan_lite.rl.config import make_config
+    from popsan_lite.rl.train import train
     train(make_config("td3", "popsan", "Pendulum-v1", steps=300, start_steps=100, update_after=100,
                       eval_every=300, eval_episodes=1, hidden=(32, 32)), tmp_path / "run", progress=False)
     assert main(["loihi", str(tmp_path / "run"), "--episodes", "1"]) == 0

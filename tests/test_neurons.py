@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from popsan_lite.neurons import LIFLayer, simulate_lif, spike
+from popsan_lite.snn.neurons import LIFLayer, simulate_lif, spike
 
 
 def drive(values):

@@ -18,16 +18,21 @@ import pytest
 import torch
 
 from popsan_lite.cli import main
-from popsan_lite.config import UsageError, make_config
-from popsan_lite.runs import load_checkpoint
-from popsan_lite.train import Run, load_policy, train
+from popsan_lite.rl.config import UsageError, make_config
+from popsan_lite.rl.algorithms import build_agent
+from popsan_lite.rl.envs import EnvSpec
+from popsan_lite.rl.policy import load_run
+from popsan_lite.rl.runs import Run, load_checkpoint
+from popsan_lite.rl.train import train
+from popsan_lite.snn.networks import ObsNormalizer
 
-TINY = dict(steps=600, start_steps=200, update_after=200, update_every=50, eval_every=300,
-            eval_episodes=1, hidden=(32, 32), num_envs=2, rollout_steps=150, epochs=2, batch_size=50)
+TINY = dict(steps=600, eval_every=300, eval_episodes=1, hidden=(32, 32), batch_size=50)
+TINY_OFF_POLICY = dict(start_steps=200, update_after=200, update_every=50)
+TINY_PPO = dict(num_envs=2, rollout_steps=150, epochs=2)
 
 
 def tiny(algo, actor, env="Pendulum-v1", **kw):
-    return make_config(algo, actor, env, **{**TINY, **kw})
+    return make_config(algo, actor, env, **{**TINY, **(TINY_PPO if algo == "ppo" else TINY_OFF_POLICY), **kw})
 
 
 def rows(run_dir):
@@ -40,7 +45,7 @@ def rows(run_dir):
 def test_every_algorithm_and_actor_writes_a_valid_run_folder(algo, actor, tmp_path):
     summary = train(tiny(algo, actor), tmp_path / "run", progress=False)
     run = tmp_path / "run"
-    for name in ("config.json", "progress.csv", "checkpoint.pt", "policy.pt", "curve.png"):
+    for name in ("config.json", "progress.csv", "checkpoint.pt", "policy.pt", "best_policy.pt", "curve.png"):
         assert (run / name).stat().st_size > 0, name
     config = json.loads((run / "config.json").read_text())
     assert config["algo"] == algo and config["actor"] == actor and config["hidden"] == [32, 32]
@@ -126,12 +131,18 @@ def test_extending_a_finished_run(tmp_path):
 
 @pytest.mark.parametrize("algo", ["td3", "sac", "ppo"])
 def test_checkpoint_round_trip_gives_identical_actions(algo, tmp_path):
-    run = Run(tiny(algo, "popsan"), tmp_path / "run")
-    run.evaluate_and_checkpoint({"replay": {}, "episodes": {}})
-    _, _, agent, normalizer = load_policy(tmp_path / "run")
-    obs = torch.randn(16, run.spec.obs_dim)
-    assert torch.equal(run.agent.act(run.normalizer(obs), deterministic=True),
-                       agent.act(normalizer(obs), deterministic=True))
+    train(tiny(algo, "popsan", steps=300), tmp_path / "run", progress=False)
+    ckpt = load_checkpoint(tmp_path / "run" / "checkpoint.pt")  # the full training state
+    spec = EnvSpec(**ckpt["spec"])
+    agent = build_agent(load_run(tmp_path / "run").cfg, spec)
+    agent.load_state_dict(ckpt["agent"])
+    normalizer = ObsNormalizer(spec.obs_dim)
+    normalizer.load_state_dict(ckpt["normalizer"])
+    for which in ("best", "final"):  # one evaluation: both policy files hold the checkpoint's actor
+        pol = load_run(tmp_path / "run", which)
+        obs = torch.randn(16, spec.obs_dim)
+        assert torch.equal(pol.agent.act(pol.normalizer(obs), deterministic=True),
+                           agent.act(normalizer(obs), deterministic=True))
 
 
 class Exploit:
@@ -150,7 +161,7 @@ def test_malicious_pickle_is_refused_not_executed(tmp_path):
     with open(bad / "policy.pt", "wb") as f:
         torch.save({"format": "popsan_lite/1", "agent": Exploit()}, f)
     with pytest.raises(UsageError, match="refusing to load"):
-        load_policy(bad)
+        load_run(bad)
     assert not MARKER.exists()
     with open(bad / "checkpoint.pt", "wb") as f:
         pickle.dump(Exploit(), f)
@@ -162,10 +173,10 @@ def test_malicious_pickle_is_refused_not_executed(tmp_path):
 @pytest.mark.parametrize("argv, message", [
     (["train", "--env", "NoSuchTask-v0"], "unknown environment id 'NoSuchTask-v0'"),
     (["train", "--env", "CartPole-v1"], "Discrete action space"),
-    (["train", "--encoding", "poisson"], "--encoding must be deterministic or probabilistic"),
+    (["train", "--encoding", "poisson"], "argument --encoding: invalid choice: 'poisson'"),
     (["train", "--steps", "0"], "--steps must be at least 1"),
     (["train", "--device", "cuda:0"] if not torch.cuda.is_available() else ["train", "--device", "tpu"], "--device"),
-    (["evaluate", "/nonexistent/run"], "holds no policy.pt"),
+    (["evaluate", "/nonexistent/run"], "is not a run folder"),
 ])
 def test_cli_errors_are_one_clear_sentence(argv, message, tmp_path, capsys):
     argv = argv + (["--out", str(tmp_path / "run"), "--quiet"] if argv[0] == "train" else [])
@@ -204,7 +215,7 @@ def _register_asymmetric():
 
 
 def test_asymmetric_action_bounds_are_rescaled(tmp_path):
-    from popsan_lite.envs import env_spec, make_env
+    from popsan_lite.rl.envs import env_spec, make_env
     _register_asymmetric()
     env = make_env("AsymmetricToy-v0")
     assert env_spec(env).act_limit == 1.0
@@ -218,7 +229,7 @@ def test_asymmetric_action_bounds_are_rescaled(tmp_path):
 def test_missing_mujoco_is_reported(monkeypatch):
     import gymnasium as gym
     from gymnasium import error
-    from popsan_lite.envs import make_env
+    from popsan_lite.rl.envs import make_env
 
     def fake_make(*args, **kwargs):
         raise error.DependencyNotInstalled("No module named 'mujoco'")
@@ -241,7 +252,6 @@ def test_population_ablation_flags_reach_config_and_network(tmp_path):
                  "--in-pop", "3", "--out-pop", "2", "--fixed-encoder", "--quiet", "--out", str(out)]) == 0
     config = json.loads((out / "config.json").read_text())
     assert (config["in_pop"], config["out_pop"], config["fixed_encoder"]) == (3, 2, True)
-    _, _, agent, _ = load_policy(out)
-    net = agent.actor
+    net = load_run(out).agent.actor
     assert net.encoder.mu.shape == (3, 3) and net.decoder.weight.shape == (1, 2)
     assert torch.equal(net.encoder.mu[0], torch.linspace(-3, 3, 3))  # fixed: never trained

@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .networks import PopSAN
+from ..snn.networks import PopSAN
+from ..snn.neurons import check_hard_reset
 
 
 def to_nir(net: PopSAN):
@@ -31,8 +32,7 @@ def to_nir(net: PopSAN):
 
     f32 = lambda t: t.detach().cpu().numpy().astype(np.float32)  # noqa: E731
     opts = net.snn.options
-    if opts["reset"] != "hard":
-        raise ValueError("NIR export implements PopSAN's hard reset (reset to v_reset = 0) only")
+    check_hard_reset(opts["reset"], "NIR export (reset to v_reset = 0)")
     tau_syn, tau_mem = 1.0 / (1.0 - opts["d_c"]), 1.0 / (1.0 - opts["d_v"])
     n_in = net.snn.layers[0].fc.in_features
     nodes = {"input": nir.Input(input_type={"input": np.array([n_in])})}
@@ -52,7 +52,7 @@ def to_nir(net: PopSAN):
             "encoder_mu": f32(net.encoder.mu), "encoder_sigma": f32(net.encoder.sigma),
             "decoder_weight": f32(net.decoder.weight), "decoder_bias": f32(net.decoder.bias),
             "output": net.output, "act_limit": net.act_limit, "window": opts["window"],
-            "note": "population encoder and decoder run on the host; see popsan_lite.nir_export"}
+            "note": "population encoder and decoder run on the host; see popsan_lite.neuromorphic.nir"}
     return nir.NIRGraph(nodes=nodes, edges=edges, metadata={"popsan_lite": host})
 
 

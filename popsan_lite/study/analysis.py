@@ -10,7 +10,6 @@
   a nearly silent neuron would otherwise get a kernel narrower than anything the data resolve),
   then a Gaussian kernel of bandwidth Scott's factor n^(-1/(d+4)) = n^(-1/6) for d = 2 is used;
   densities are mapped back to the original units (divided by scale_x * scale_y).
-* ``episode_activity``: output firing rates and actions of a trained PopSAN on real episodes.
 """
 from __future__ import annotations
 
@@ -60,23 +59,3 @@ def receptive_fields(activity: np.ndarray, action: np.ndarray, grid: int = 60, m
         dens = np.exp(kde.score_samples((z - mean) / std)) / (std[0] * std[1])
         densities.append(dens.reshape(grid, grid))
     return {"activity_grid": xs, "action_grid": ys, "density": np.stack(densities), "bandwidth": h, "n": n}
-
-
-@torch.no_grad()
-def episode_activity(net, normalizer, env, episodes: int = 3, run_seed: int = 0, post=lambda a: a) -> dict:
-    """Output-population firing rates (steps, act_dim, out_pop) and actions (steps, act_dim)."""
-    from .envs import EVAL_STREAM, episode_seed
-
-    rates, actions = [], []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=episode_seed(run_seed, EVAL_STREAM, i))
-        done = False
-        while not done:
-            a, spikes = net(normalizer.observe(obs), return_spikes=True)
-            out = list(spikes.values())[-1].mean(0)[0]  # firing rate of every output neuron
-            act = post(a[0].numpy())
-            rates.append(out.view(net.act_dim, -1).numpy())
-            actions.append(act)
-            obs, _, terminated, truncated, _ = env.step(act)
-            done = terminated or truncated
-    return {"rates": np.array(rates), "actions": np.array(actions)}

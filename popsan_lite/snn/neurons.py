@@ -1,7 +1,7 @@
 """Current-based LIF neurons and the rectangular pseudo-gradient.
 
 This is the *reference* (teaching) path: one layer, one timestep at a time, differentiated by
-autograd. The fused, hand-derived backward over all timesteps lives in ``bptt.py``; both share
+autograd. The fused, hand-derived backward over all timesteps lives in ``snn/bptt.py``; both share
 the constants below and give identical spikes and gradients (``tests/test_bptt.py``).
 
 Paper Algorithm 1, lines 9-11, for layer k at timestep t::
@@ -18,15 +18,15 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-D_C = 0.5  # current decay d_c (supplementary Sec. 2 / reference code)
+D_C = 0.5  # current decay d_c (the authors' reference code; the paper gives no value)
 D_V = 0.75  # voltage decay d_v
 V_TH = 0.5  # firing threshold V_th
-WINDOW = 0.5  # pseudo-gradient window a (supplementary eq. 4)
-RESETS = ("hard", "soft")
+WINDOW = 0.5  # pseudo-gradient window a (the rectangular pseudo-gradient, supplementary eq. 7)
+RESETS = ("hard", "soft")  # the one list of reset rules
 
 
 class SpikeFunction(torch.autograd.Function):
-    """Heaviside spike with the rectangular pseudo-gradient (supplementary eq. 4).
+    """Heaviside spike with the rectangular pseudo-gradient z(v) (supplementary eq. 7).
 
     forward:  o = 1[v > v_th]
     backward: do/dv := z(v) = 1 if |v - v_th| < a else 0
@@ -50,6 +50,12 @@ def spike(v: torch.Tensor, v_th: float = V_TH, window: float = WINDOW) -> torch.
     return SpikeFunction.apply(v, v_th, window)
 
 
+def check_hard_reset(reset: str, who: str) -> None:
+    """Raise a ValueError if ``reset`` is not PopSAN's hard reset (``who`` implements no other)."""
+    if reset != "hard":
+        raise ValueError(f"{who} implements PopSAN's hard reset only, got reset={reset!r}")
+
+
 def check_lif_options(d_c: float, d_v: float, v_th: float, window: float, reset: str) -> None:
     """Raise a clear ValueError for an invalid neuron option."""
     if reset not in RESETS:
@@ -68,7 +74,7 @@ class LIFLayer(nn.Module):
 
     ``forward(x_t, state) -> (o_t, state)`` implements Algorithm 1 lines 9-11 for one t.
     ``detach_reset=True`` (the default) treats the reset factor ``(1 - o_{t-1})`` as a constant,
-    as supplementary eqs. 5-9 do; ``False`` lets autograd differentiate through it, as the
+    as the BPTT equations do (supplementary eqs. 8-10); ``False`` lets autograd differentiate through it, as the
     authors' reference code does.
     """
 

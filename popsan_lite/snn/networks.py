@@ -1,9 +1,13 @@
-"""PopSAN (paper Algorithm 1), the deep actor and critics, and the observation normaliser.
+"""PopSAN (paper Algorithm 1), the deep actors and critics, and the observation normaliser.
 
 ``PopSAN`` = ``PopulationEncoder`` -> ``SpikingMLP`` (LIF layers) -> ``PopulationDecoder``.
 ``SpikingMLP`` runs either the fused hand-derived BPTT (``backward="manual"``, the default and
-the fast path, ``bptt.py``) or the step-by-step reference loop differentiated by autograd
-(``backward="autograd"``, ``neurons.LIFLayer``). Both paths share parameters and agree.
+the fast path, ``snn/bptt.py``) or the step-by-step reference loop differentiated by autograd
+(``backward="autograd"``, ``snn.neurons.LIFLayer``). Both paths share parameters and agree.
+
+The deep actors: ``MLPActor`` (the paper's deep actor, supplementary Sec. 2) and ``PopMLPActor``
+(a deep actor with PopSAN's architecture, trained to be converted into an SNN, supplementary
+Sec. 3). RateSAN, the rate-coded spiking actor, is in ``snn/ratesan.py``.
 """
 from __future__ import annotations
 
@@ -12,11 +16,11 @@ import torch
 from torch import nn
 
 from . import bptt
-from .coding import PopulationDecoder, PopulationEncoder, StraightThrough
+from .coding import OBS_CLIP, PopulationDecoder, PopulationEncoder, StraightThrough
 from .neurons import D_C, D_V, V_TH, WINDOW, LIFLayer
 
-BACKWARDS = ("manual", "autograd")
-OUTPUTS = ("tanh", "none")
+BACKWARDS = ("manual", "autograd")  # the one list of backward paths
+OUTPUTS = ("tanh", "none")  # act_limit * tanh(a) (TD3, DDPG, PPO mean) or the raw a (SAC's mean)
 
 
 def check_obs(obs: torch.Tensor, obs_dim: int, who: str) -> torch.Tensor:
@@ -36,12 +40,16 @@ def check_obs(obs: torch.Tensor, obs_dim: int, who: str) -> torch.Tensor:
     return obs
 
 
+def check_output(output: str) -> None:
+    if output not in OUTPUTS:
+        raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
+
+
 def check_actor_options(timesteps: int, output: str) -> None:
     """The options every spiking actor shares (PopSAN, RateSAN)."""
     if timesteps < 1:
         raise ValueError(f"timesteps must be at least 1, got {timesteps}")
-    if output not in OUTPUTS:
-        raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
+    check_output(output)
 
 
 class SpikingMLP(nn.Module):
@@ -114,6 +122,10 @@ class PopSAN(nn.Module):
         self.snn = SpikingMLP(sizes, d_c, d_v, v_th, window, reset, detach_reset, backward)
         self.decoder = PopulationDecoder(act_dim, out_pop)
 
+    def input_spikes(self, obs: torch.Tensor) -> torch.Tensor:
+        """The encoder's spike trains (T, B, obs_dim * in_pop), without gradient."""
+        return self.encoder.encode(check_obs(obs, self.obs_dim, "PopSAN"), self.timesteps)[0]
+
     def forward(self, obs: torch.Tensor, return_spikes: bool = False):
         obs = check_obs(obs, self.obs_dim, "PopSAN")
         x, A = self.encoder.encode(obs, self.timesteps)
@@ -144,13 +156,45 @@ class MLPActor(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, hidden=(256, 256), act_limit: float = 1.0,
                  output: str = "tanh"):
         super().__init__()
-        if output not in OUTPUTS:
-            raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
+        check_output(output)
         self.obs_dim, self.act_dim, self.act_limit, self.output = obs_dim, act_dim, float(act_limit), output
         self.net = mlp([obs_dim, *hidden, act_dim])
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         a = self.net(check_obs(obs, self.obs_dim, "MLPActor"))
+        return self.act_limit * torch.tanh(a) if self.output == "tanh" else a
+
+
+class PopMLPActor(nn.Module):
+    """The deep actor with PopSAN's architecture, for DNN-to-SNN conversion (supplementary Sec. 3).
+
+    The population stimulation A of eq. 1 in (a rate in [0, 1]), ReLU layers of PopSAN's sizes,
+    non-negative population activities out, PopSAN's grouped decoder, then ``act_limit * tanh``
+    (``output="tanh"``) or the raw decoder output (``"none"``). ``study/conversion.py`` copies
+    its parameters into a PopSAN with layer-wise rescaling.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden=(256, 256), in_pop: int = 10, out_pop: int = 10,
+                 act_limit: float = 1.0, output: str = "tanh", learnable_encoder: bool = True):
+        super().__init__()
+        check_output(output)
+        self.obs_dim, self.act_dim, self.act_limit, self.output = obs_dim, act_dim, float(act_limit), output
+        self.encoder = PopulationEncoder(obs_dim, in_pop, "deterministic", learnable_encoder, manual_grad=False)
+        sizes = [obs_dim * in_pop, *hidden, act_dim * out_pop]
+        self.layers = nn.ModuleList(nn.Linear(i, o) for i, o in zip(sizes[:-1], sizes[1:]))
+        self.decoder = PopulationDecoder(act_dim, out_pop)
+
+    def activations(self, s: torch.Tensor) -> list[torch.Tensor]:
+        """The post-ReLU activity of every layer (the last one is the output populations)."""
+        h = self.encoder.stimulation(check_obs(s, self.obs_dim, "PopMLPActor")).flatten(1)
+        acts = []
+        for layer in self.layers:
+            h = torch.relu(layer(h))
+            acts.append(h)
+        return acts
+
+    def forward(self, s: torch.Tensor) -> torch.Tensor:
+        a = self.decoder(self.activations(s)[-1])
         return self.act_limit * torch.tanh(a) if self.output == "tanh" else a
 
 
@@ -184,7 +228,7 @@ class ObsNormalizer(nn.Module):
     (the run's ``--no-normalize-obs``) makes both a no-op, so callers never check the option.
     """
 
-    def __init__(self, obs_dim: int, clip: float = 3.0, eps: float = 1e-8, enabled: bool = True):
+    def __init__(self, obs_dim: int, clip: float = OBS_CLIP, eps: float = 1e-8, enabled: bool = True):
         super().__init__()
         self.obs_dim, self.clip, self.eps, self.enabled = obs_dim, clip, eps, enabled
         self.register_buffer("count", torch.zeros((), dtype=torch.float64))

@@ -10,13 +10,23 @@ It computes ``PopSAN.forward``'s equations in float32 with the current recursion
 form, so results agree to rounding: the tests check identical spike trains and actions to float
 tolerance against the torch path on many observations. Deterministic encoding
 only: probabilistic encoding draws random numbers, which is what the torch path is for.
+
+``SingleObservationPath(net)`` is what the agents act through: ``path(obs)`` equals ``net(obs)``
+and uses a ``NumpyPopSAN`` copy for a single CPU observation. The copy is keyed on the version
+counters of the parameters it was made from (``Tensor._version``, bumped by every in-place
+change: optimiser steps, ``load_state_dict``, ``copy_``, Polyak averaging), so it is rebuilt
+whenever any weight changed, whoever changed it: stale weights are impossible by construction.
+(The package's optimisers bump the counters explicitly, since PyTorch's fused Adam does not;
+see ``rl/agent.adam``. Writes through ``param.data`` bypass autograd's counters and are never
+used in this package.)
 """
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-from .networks import PopSAN
+from .networks import PopSAN, check_obs
+from .neurons import check_hard_reset
 
 
 class NumpyPopSAN:
@@ -27,8 +37,7 @@ class NumpyPopSAN:
             raise ValueError("NumpyPopSAN supports deterministic encoding only; use PopSAN itself "
                              "for probabilistic encoding")
         opts = net.snn.options
-        if opts["reset"] != "hard":
-            raise ValueError("NumpyPopSAN implements the hard reset of PopSAN only")
+        check_hard_reset(opts["reset"], "NumpyPopSAN")
         f32 = lambda t: t.detach().cpu().numpy().astype(np.float32)  # noqa: E731
         self.obs_dim, self.T = net.obs_dim, net.timesteps
         self.mu, self.sigma = f32(net.encoder.mu), f32(net.encoder.sigma)
@@ -85,6 +94,48 @@ class NumpyPopSAN:
     def __call__(self, s: np.ndarray) -> np.ndarray:
         a = self.spikes(s)[-1].sum(0) @ self.dec + self.dec_b  # a_j = W_d . (count / T) + b_d
         return self.act_limit * np.tanh(a) if self.tanh else a
+
+
+def parameter_key(net: torch.nn.Module) -> tuple:
+    """Identity and version counter of every parameter: changes whenever any weight changes."""
+    return tuple((id(p), p._version) for p in net.parameters())
+
+
+def applies(net, obs: torch.Tensor) -> bool:
+    """Whether the NumPy path can stand in for ``net(obs)``: one CPU observation, a PopSAN with
+    deterministic encoding and hard reset."""
+    return (obs.shape[0] == 1 and obs.device.type == "cpu" and isinstance(net, PopSAN)
+            and net.encoder.encoding == "deterministic" and net.snn.options["reset"] == "hard")
+
+
+class SingleObservationPath:
+    """``path(obs) == net(obs)``, through a ``NumpyPopSAN`` copy where that applies; the copy is
+    rebuilt whenever a parameter of ``net`` changed since it was made (``parameter_key``)."""
+
+    def __init__(self, net: torch.nn.Module):
+        self.net, self._copy, self._key = net, None, None
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        net = self.net
+        if obs.dim() != 2 or not applies(net, obs):
+            return net(obs)
+        check_obs(obs, net.obs_dim, "PopSAN")
+        key = parameter_key(net)
+        if key != self._key:
+            self._copy, self._key = NumpyPopSAN(net), key
+        return torch.from_numpy(self._copy(obs[0].numpy())).unsqueeze(0)
+
+
+def calls_per_second(fn, seconds: float = 1.0, min_calls: int = 3) -> float:
+    """How often ``fn()`` runs per second (after one warm-up call), timed for at least ``seconds``."""
+    import time
+
+    fn()
+    n, start = 0, time.perf_counter()
+    while n < min_calls or time.perf_counter() - start < seconds:
+        fn()
+        n += 1
+    return n / (time.perf_counter() - start)
 
 
 def numpy_policy(net: PopSAN):

@@ -15,10 +15,11 @@ from pathlib import Path
 
 import torch
 
-from .config import make_config
-from .envs import EnvSpec
-from .inference import NumpyPopSAN
-from .runs import calls_per_second
+from ..rl.config import make_config
+from ..rl.envs import EnvSpec
+from ..rl.td3 import TD3
+from ..rl.train import train
+from ..snn.inference import NumpyPopSAN, calls_per_second
 
 # (algo, actor, env, steps, level, extra options). Off-policy: warm-up shortened to 1,000 random
 # steps for these small budgets; otherwise the paper's hyperparameters.
@@ -41,11 +42,6 @@ def case_key(algo, actor, env, opts) -> str:
 
 def learn(out="runs/bench", quick: bool = False, only=None, threads: int = 1) -> dict:
     """Train every case (or those whose key starts with one of ``only``) and report the levels."""
-    # One process trains for an hour or more: import every algorithm now, so that code edited
-    # meanwhile can never be mixed into a later case.
-    from . import ppo, sac, td3  # noqa: F401
-    from .train import train
-
     out = Path(out)
     results = {}
     for algo, actor, env, steps, level, opts in LEARN_CASES:
@@ -88,9 +84,6 @@ def td3_update_flops(spec: EnvSpec, cfg, popsan: bool) -> float:
 
 def speed(quick: bool = False, threads_list=(1, 2)) -> dict:
     """Updates, inferences and training steps per second; PopSAN against the deep actor."""
-    from .td3 import TD3
-    from .train import train
-
     seconds = 0.3 if quick else 3.0
     spec = EnvSpec("HalfCheetah-v5", 17, 6, 1.0, 1000)  # HalfCheetah-v5 sizes
     report = {"benchmark": "speed", "quick": quick, "sizes": "HalfCheetah-v5: 17x10 in, 256, 256, 6x10 out, T=5, batch 100",

@@ -1,25 +1,26 @@
-"""Hand-derived backpropagation through time for a stack of LIF layers (supplementary eqs. 5-9).
+"""Hand-derived backpropagation through time for a stack of LIF layers (supplementary eqs. 8-10).
 
 One ``torch.autograd.Function`` runs the whole spiking MLP over all T timesteps and gives its
 backward in closed form. Because spikes reach the next layer in the same timestep (no delay),
 layer k at step t needs only layer k-1 at step t, so the forward can run *layer-major*: one
 matrix product ``W o^(k-1)`` for all T timesteps at once, then a short elementwise loop over t.
-The backward is layer-major too. This is the fast path; ``neurons.LIFLayer`` stepped by autograd
-is the reference path, and the two agree (``tests/test_bptt.py``).
+The backward is layer-major too. This is the fast path; ``snn.neurons.LIFLayer`` stepped by
+autograd is the reference path, and the two agree (``tests/test_bptt.py``).
 
 Derivation (layer k, timestep t; ``g_x`` means dL/dx, summed over every path):
 
     v_{t+1} = d_v v_t (1 - o_t) + c_{t+1},   c_{t+1} = d_c c_t + W o_{t+1}^(k-1) + b,   o_t = H(v_t - V_th)
 
-    g_o_t  = (from layer k+1 or the decoder)  [- d_v v_t g_v_{t+1}   if the reset is differentiated]
-    g_v_t  = z(v_t) g_o_t + d_v (1 - o_t) g_v_{t+1}                            (supp. eq. 7, line 1)
-    g_c_t  = g_v_t + d_c g_c_{t+1}                                              (supp. eq. 7, line 2)
-    g_o_t^(k-1) = W^T g_c_t                                                     (supp. eq. 7, line 3)
-    g_W = sum_t g_c_t o_t^(k-1)^T,   g_b = sum_t g_c_t                          (supp. eq. 9)
+    g_o_t  = (from layer k+1, or the decoder: supp. eq. 8)  [- d_v v_t g_v_{t+1}   if the reset is differentiated]
+    g_v_t  = z(v_t) g_o_t + d_v (1 - o_t) g_v_{t+1}          (the BPTT recursion, supp. eq. 9, line 1)
+    g_c_t  = g_v_t + d_c g_c_{t+1}                           (supp. eq. 9, line 2, corrected)
+    g_o_t^(k-1) = W^T g_c_t                                  (supp. eq. 9, line 3)
+    g_W = sum_t g_c_t o_t^(k-1)^T,   g_b = sum_t g_c_t       (weight and bias gradients, supp. eq. 10)
 
-with the terms from t+1 absent at t = T. Deviation from the printed paper: supplementary eq. 7
-writes ``g_c_t = g_v_{t+1} + d_c g_c_{t+1}``; Algorithm 1 puts c_t into v_t (not v_{t+1}), so the
-first term must be ``g_v_t``. Autograd agrees with the corrected form (notebook 02 shows the check).
+with the terms from t+1 absent at t = T; z is the rectangular pseudo-gradient (supp. eq. 7).
+Misprint in the paper (README, "Deviations"): the BPTT recursion, supplementary eq. 9, prints
+``g_c_t = g_v_{t+1} + d_c g_c_{t+1}``; Algorithm 1 puts c_t into v_t (not v_{t+1}), so the first
+term must be ``g_v_t``. Autograd agrees with the corrected form (notebook 02 shows the check).
 
 Soft reset ``v_{t+1} = d_v (v_t - V_th o_t) + c_{t+1}`` changes two terms: the carry is
 ``d_v g_v_{t+1}`` and the differentiated reset adds ``- d_v V_th g_v_{t+1}`` to ``g_o_t``.
@@ -37,8 +38,8 @@ class SpikingMLPFunction(torch.autograd.Function):
     of the spike trains of every layer, each (T, B, N_k); the last one feeds the decoder.
 
     ``stim`` (B, N_0) or None: the encoder's stimulation A when ``x`` are its spikes. Then the
-    straight-through gradient of supplementary Sec. 1, ``dL/dA = sum_t dL/do_t^(0)``, is formed
-    inside: ``sum_t W^T g_c_t = W^T (sum_t g_c_t)``, one product instead of T.
+    straight-through gradient of supplementary Sec. 1 (eq. 11; ``coding.StraightThrough`` is the
+    unfused form), ``dL/dA = sum_t dL/do_t^(0)``, is formed inside: ``sum_t W^T g_c_t = W^T (sum_t g_c_t)``, one product instead of T.
 
     Implementation notes. The backward folds every case into one recursion per layer,
     ``g_v_t = z(v_t) g_o_t + M_t g_v_{t+1}`` with ``M = d_v (1 - o)`` (hard reset, detached) or
@@ -102,7 +103,7 @@ class SpikingMLPFunction(torch.autograd.Function):
             g_v, g_v_next = torch.empty_like(v[0]), torch.empty_like(v[0])
             for t in range(T - 1, -1, -1):
                 torch.sub(v[t], v_th, out=tmp)
-                torch.lt(tmp.abs_(), window, out=z)  # z(v_t), eq. 4
+                torch.lt(tmp.abs_(), window, out=z)  # z(v_t), supp. eq. 7
                 torch.mul(z, go[t], out=g_v)
                 if t == T - 1:  # t = T: no gradient from the future
                     gc[t].copy_(g_v)
@@ -117,20 +118,22 @@ class SpikingMLPFunction(torch.autograd.Function):
                         m.fill_(d_v)
                         if not detach_reset:
                             m.add_(z, alpha=-d_v * v_th)
-                    g_v.addcmul_(m, g_v_next)  # eq. 7, line 1
-                    torch.add(g_v, gc[t + 1], alpha=d_c, out=gc[t])  # eq. 7, line 2 (corrected)
+                    g_v.addcmul_(m, g_v_next)  # supp. eq. 9, line 1
+                    torch.add(g_v, gc[t + 1], alpha=d_c, out=gc[t])  # supp. eq. 9, line 2 (corrected)
                 g_v, g_v_next = g_v_next, g_v
             flat_gc = G_c.view(T * B, -1)
-            grads[2 * k] = flat_gc.t() @ inputs[k].reshape(T * B, -1)  # eq. 9
-            grads[2 * k + 1] = flat_gc.sum(0)  # eq. 9
-            if k > 0 or ctx.needs_input_grad[0]:
-                g_prev = (flat_gc @ W).view(T, B, -1)  # eq. 7, line 3
-                if k > 0:
-                    extra = grad_spikes[k - 1]
-                    g_o = g_prev if extra is None else g_prev.add_(extra)
-                else:
-                    g_x = g_prev
-            elif ctx.needs_input_grad[1]:  # straight-through to the encoder's stimulation A
+            grads[2 * k] = flat_gc.t() @ inputs[k].reshape(T * B, -1)  # supp. eq. 10
+            grads[2 * k + 1] = flat_gc.sum(0)  # supp. eq. 10
+            if k > 0:
+                g_prev = (flat_gc @ W).view(T, B, -1)  # supp. eq. 9, line 3
+                extra = grad_spikes[k - 1]
+                g_o = g_prev if extra is None else g_prev.add_(extra)
+                continue
+            # Layer 1: the gradient into the input spikes, and (straight-through, supp. eq. 11)
+            # into the stimulation A; each only where asked for, both when both are.
+            if ctx.needs_input_grad[0]:
+                g_x = (flat_gc @ W).view(T, B, -1)  # supp. eq. 9, line 3
+            if ctx.needs_input_grad[1]:  # dL/dA = sum_t W^T g_c_t = W^T sum_t g_c_t
                 g_stim = G_c.sum(0) @ W
         return (g_x, g_stim, None, *grads)
 

@@ -3,7 +3,7 @@
 Reads every run folder under RUNS_DIR (``config.json`` + ``progress.csv``, any depth), groups them
 by (algorithm, variant, task) with seeds pooled, and writes
 
-* ``table2.csv`` and ``table2.md``: the paper's Table 2 statistic per group, the maximum over
+* ``table1.csv`` and ``table1.md``: the paper's Table 1 statistic per group, the maximum over
   evaluations of the across-seed average return, with the std across seeds at that evaluation,
   and the paper's number in the adjacent column where the paper has one (gymnasium -v5 tasks vs
   the paper's gym -v3: comparable in kind, not to the digit). Converted SNNs (``convert``) and
@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import TrainConfig, make_config
-from .runs import atomic_write_bytes, read_progress
+from ..rl.config import TrainConfig, UsageError, make_config
+from ..rl.runs import atomic_write_bytes, read_progress
 
-PAPER_TABLE2 = {  # paper Table 2: max average reward over 10 models (std across models)
+PAPER_TABLE1 = {  # paper Table 1, "Max average rewards over 10 models" (std across models)
     "PopSAN (5, H, GPU)": {"HalfCheetah": (10729, 644), "Hopper": (3599, 68), "Walker2d": (4995, 682), "Ant": (5416, 673)},
     "PopSAN (5, H, Loihi)": {"HalfCheetah": (10505, 636), "Hopper": (3289, 292), "Walker2d": (4280, 987), "Ant": (5220, 625)},
     "DNN-SNN (5, H, GPU)": {"HalfCheetah": (3991, 925), "Hopper": (996, 683), "Walker2d": (391, 359), "Ant": (-35, 743)},
@@ -40,7 +40,8 @@ PAPER_TABLE2 = {  # paper Table 2: max average reward over 10 models (std across
 
 # Fields that do not make a different method: the schedule, the budget and bookkeeping.
 NOT_A_VARIANT = {"algo", "actor", "env", "steps", "seed", "device", "threads", "start_steps", "update_after",
-                 "eval_every", "eval_episodes", "version", "commit", "command", "max_ep_len", "replay_size"}
+                 "eval_every", "eval_episodes", "metrics_every", "version", "commit", "command", "max_ep_len",
+                 "replay_size"}
 SHORT = {"timesteps": "T", "fixed_encoder": "fixed encoder"}
 
 
@@ -55,10 +56,6 @@ def variant(cfg: TrainConfig) -> str:
         if name in NOT_A_VARIANT or value == default.to_dict()[name]:
             if not (cfg.actor == "ratesan" and name == "timesteps"):
                 continue
-        if cfg.actor not in ("popsan", "ratesan") and name in ("timesteps", "encoding", "backward", "detach_reset"):
-            continue  # spiking-only options carry no meaning for the deep actors
-        if name == "log_std_lr" and cfg.algo != "sac":
-            continue  # only SAC reads it (PPO's log-std trains at actor_lr)
         if name == "fixed_encoder":
             extras.append("fixed encoder") if value else None
         elif name in ("encoding",):
@@ -82,7 +79,7 @@ def find_runs(root) -> list[dict]:
 
 
 def aggregate(runs) -> dict:
-    """(algo, variant, env) -> across-seed curve and the Table 2 statistic."""
+    """(algo, variant, env) -> across-seed curve and the Table 1 statistic."""
     groups = defaultdict(list)
     for r in runs:
         groups[(r["cfg"].algo, variant(r["cfg"]), r["cfg"].env)].append(r)
@@ -108,7 +105,7 @@ def _paper_row(algo: str, label: str) -> str | None:
 
 
 def table(runs) -> tuple[list[str], list[dict]]:
-    """Columns and rows of the Table-2-style table (one row per method, one column pair per task)."""
+    """Columns and rows of the Table-1-style table (one row per method, one column pair per task)."""
     agg = aggregate(runs)
     envs = sorted({k[2] for k in agg})
     rows = defaultdict(dict)
@@ -138,7 +135,7 @@ def table(runs) -> tuple[list[str], list[dict]]:
                 row[env], row[f"{env} seeds"] = f"{m:.1f} (σ {s:.1f})", str(n)
             else:
                 row[env], row[f"{env} seeds"] = "", ""
-            paper = PAPER_TABLE2.get(paper_key, {}).get(env.split("-")[0]) if paper_key else None
+            paper = PAPER_TABLE1.get(paper_key, {}).get(env.split("-")[0]) if paper_key else None
             row[f"{env} paper (-v3)"] = f"{paper[0]} (σ {paper[1]})" if paper else ""
         out.append(row)
     return columns, out
@@ -155,8 +152,6 @@ def smooth(y: np.ndarray, window: int = 3) -> np.ndarray:
 def write_report(root, out, window: int = 3) -> dict:
     from matplotlib.figure import Figure  # object API: leaves the caller's backend alone
 
-    from .config import UsageError
-
     runs = find_runs(root)
     if not runs:
         raise UsageError(f"no run folders (config.json + progress.csv) under {root}")
@@ -167,12 +162,12 @@ def write_report(root, out, window: int = 3) -> dict:
     writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
-    atomic_write_bytes(out / "table2.csv", buf.getvalue().encode())
+    atomic_write_bytes(out / "table1.csv", buf.getvalue().encode())
     md = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     md += ["| " + " | ".join(r[c] for c in columns) + " |" for r in rows]
     note = ("\n\nMax over evaluations of the across-seed average return (σ: std across seeds at that evaluation). "
             "gymnasium -v5 tasks here; the paper's numbers are gym -v3.\n")
-    atomic_write_bytes(out / "table2.md", ("\n".join(md) + note).encode())
+    atomic_write_bytes(out / "table1.md", ("\n".join(md) + note).encode())
     agg = aggregate(runs)
     figures = []
     for algo, env in sorted({(k[0], k[2]) for k in agg}):
@@ -194,5 +189,5 @@ def write_report(root, out, window: int = 3) -> dict:
         fig.savefig(b, format="png", dpi=100)
         atomic_write_bytes(path, b.getvalue())
         figures.append(str(path))
-    return {"runs": len(runs), "groups": len(agg), "table_csv": str(out / "table2.csv"),
-            "table_md": str(out / "table2.md"), "figures": figures}
+    return {"runs": len(runs), "groups": len(agg), "table_csv": str(out / "table1.csv"),
+            "table_md": str(out / "table1.md"), "figures": figures}

@@ -1,5 +1,9 @@
-"""RateSAN: the rate-coded spiking actor PopSAN is compared with (paper Sec. 3.2, Fig. 4;
-Tang et al. 2020's spiking DDPG).
+"""RateSAN: the rate-coded spiking actor PopSAN is compared with (paper Sec. 3.2, Fig. 4).
+
+The paper describes it only as a "single neuron representation" of each observation and action
+dimension (the authors' earlier spiking DDPG, Tang et al. 2020). A single neuron's rate is
+non-negative, so popsan_lite represents each signed dimension with a pair of neurons, one per
+sign, as stated in the README's "Deviations":
 
 Each normalised observation s_i (clipped to [-3, 3]) is divided by 3 into [-1, 1] and coded by a
 pair of input neurons, one for the positive part and one for the negative part, firing Bernoulli
@@ -18,6 +22,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from .coding import OBS_CLIP
 from .networks import SpikingMLP, check_actor_options, check_obs
 from .neurons import D_C, D_V, V_TH, WINDOW
 
@@ -37,13 +42,16 @@ class RateSAN(nn.Module):
     @staticmethod
     def firing_probabilities(s: torch.Tensor) -> torch.Tensor:
         """(B, obs_dim) -> (B, 2 obs_dim): [pos_0, neg_0, pos_1, neg_1, ...] = |s| / 3 split by sign."""
-        x = (s / 3.0).clamp(-1.0, 1.0)
+        x = (s / OBS_CLIP).clamp(-1.0, 1.0)
         return torch.stack([x.clamp(min=0.0), (-x).clamp(min=0.0)], dim=-1).flatten(1)
 
+    def input_spikes(self, obs: torch.Tensor) -> torch.Tensor:
+        """Bernoulli input spike trains (T, B, 2 obs_dim)."""
+        p = self.firing_probabilities(check_obs(obs, self.obs_dim, "RateSAN"))
+        return torch.bernoulli(p.expand(self.timesteps, *p.shape))
+
     def forward(self, obs: torch.Tensor, return_spikes: bool = False):
-        obs = check_obs(obs, self.obs_dim, "RateSAN")
-        p = self.firing_probabilities(obs)
-        x = torch.bernoulli(p.expand(self.timesteps, *p.shape))
+        x = self.input_spikes(obs)
         trains = self.snn(x)
         fr = trains[-1].mean(0)
         a = fr[:, 0::2] - fr[:, 1::2]  # difference of each output pair's firing rates

@@ -1,6 +1,6 @@
-"""Simulated Loihi deployment of a trained PopSAN (paper Sec. 2.4; Table 2 rows "(5, H, Loihi)").
+"""Simulated Loihi deployment of a trained PopSAN (paper Sec. 2.4; Table 1's row "PopSAN (5, H, Loihi)").
 
-Mapping (the reference code's, DESIGN.md section 6), per LIF layer:
+Mapping (the authors' reference code's), per LIF layer:
 
     scale = 255 / max(|W|, |b|);   W_q = trunc(clip(W * scale, -255, 255));   b_q likewise
     threshold_q = trunc(V_th * scale)
@@ -37,7 +37,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .networks import PopSAN
+from ..snn.inference import calls_per_second
+from ..snn.networks import PopSAN
+from ..snn.neurons import check_hard_reset
 
 DECAY_UNITY, DECAY_SHIFT = 4096, 12  # 12-bit decays
 MSB_SHIFT = 6  # synaptic input and threshold are left-shifted by 6 bits
@@ -91,7 +93,7 @@ def integer_decay(x: np.ndarray, d: int) -> np.ndarray:
 
 @dataclass
 class Counters:
-    """Operation counts, summed over the inferences run (see ``energy.py``)."""
+    """Operation counts, summed over the inferences run (see ``neuromorphic/energy.py``)."""
 
     inferences: int = 0
     synaptic_ops: int = 0  # every spike times its fan-out, bias-neuron spikes included
@@ -118,8 +120,7 @@ class LoihiPopSAN:
     def __init__(self, net: PopSAN, options: LoihiOptions | None = None, seed: int = 0):
         self.opt = options or LoihiOptions()
         opts = net.snn.options
-        if opts["reset"] != "hard":
-            raise ValueError("the Loihi mapping implements PopSAN's hard reset only")
+        check_hard_reset(opts["reset"], "the Loihi mapping")
         f64 = lambda t: t.detach().cpu().double().numpy()  # noqa: E731
         self.T, self.obs_dim = net.timesteps, net.obs_dim
         self.mu, self.sigma, self.eps = f64(net.encoder.mu), f64(net.encoder.sigma), net.encoder.eps
@@ -255,47 +256,5 @@ class LoihiPopSAN:
 
     def inferences_per_second(self, s, seconds: float = 1.0) -> float:
         """This simulator's speed on this machine (one observation per inference)."""
-        from .runs import calls_per_second
-
         s = np.asarray(s, dtype=float).reshape(1, -1)
         return calls_per_second(lambda: self(s), seconds)
-
-
-def loihi_report(run_dir, episodes: int = 10, options: LoihiOptions | None = None) -> dict:
-    """Float PopSAN vs simulated Loihi on the same evaluation episodes (paper Table 2, rows 1-2)."""
-    import torch
-
-    from .envs import make_env
-    from .runs import evaluate
-    from .train import load_popsan
-
-    cfg, spec, net, normalizer, post = load_popsan(run_dir)
-    sim = LoihiPopSAN(net, options, seed=cfg.seed)
-    env = make_env(cfg.env, cfg.max_ep_len)
-
-    def act_float(obs):
-        with torch.no_grad():
-            return post(net(normalizer.observe(obs))[0].numpy())
-
-    def act_loihi(obs):
-        return post(sim(normalizer.observe(obs)[0].numpy())[0]).astype(np.float32)
-
-    torch.manual_seed(cfg.seed)
-    float_returns = evaluate(act_float, env, episodes, cfg.seed)
-    loihi_returns = evaluate(act_loihi, env, episodes, cfg.seed)
-    obs, _ = env.reset(seed=0)
-    speed = sim.inferences_per_second(normalizer.observe(obs)[0].numpy(), seconds=1.0)
-    env.close()
-    c = sim.counters
-    result = {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "episodes": episodes,
-            "options": vars(sim.opt), "float": {"mean_return": float(float_returns.mean()), "std_return": float(float_returns.std())},
-            "loihi": {"mean_return": float(loihi_returns.mean()), "std_return": float(loihi_returns.std())},
-            "layer_scales": [round(l.scale, 2) for l in sim.layers],
-            "overflows": {"current_wraps": c.current_wraps, "voltage_saturations": c.voltage_saturations},
-            "simulator_inferences_per_second": round(speed, 1)}
-    if sim.opt == LoihiOptions():  # the full chip model: kept in the run folder for `report`
-        from pathlib import Path
-
-        from .runs import write_json
-        write_json(Path(run_dir) / "loihi.json", result)
-    return result

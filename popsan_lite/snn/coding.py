@@ -1,4 +1,4 @@
-"""Population encoder and decoder (paper Sec. 2.2, eqs. 1-2; supplementary Sec. 1).
+"""Population encoder and decoder (paper Sec. 2.2, eqs. 1-2; gradients: eqs. 3 and 5, supplementary Sec. 1).
 
 Encoder, per observation dimension i, a population of P_in neurons with Gaussian receptive
 fields (mu, sigma):
@@ -11,12 +11,17 @@ then spikes over T timesteps, either
   ``v -= 1 - eps`` (paper eq. 2, eps = 0.001), or
 * probabilistic: independent Bernoulli(A) spikes at every timestep.
 
-Gradient (supplementary Sec. 1): straight-through to A, ``dL/dA = sum_t dL/do_t^(0)``, then
+Gradient (the encoder gradients, supplementary eq. 11; main eq. 5): straight-through to A,
+``dL/dA = sum_t dL/do_t^(0)`` (``StraightThrough``; the fused path in ``snn/bptt.py`` forms the
+same sum inside its backward), then
 
     dL/dmu = dL/dA * A * (s - mu) / sigma^2,     dL/dsigma = dL/dA * A * (s - mu)^2 / sigma^3.
 
 Decoder, per action dimension j: ``a_j = W_d^(j) . fr^(j) + b_d^(j)`` with ``fr = count / T``
 (Algorithm 1, last loop), a grouped linear layer (one weight vector and bias per dimension).
+Its gradients are ``dL/dW_d = dL/da * fr`` and ``dL/db_d = dL/da`` (autograd computes them);
+the paper prints both with an extra factor W_d (main eq. 3, supplementary eq. 6), a misprint
+(README, "Deviations"; notebook 02 checks the correct forms against autograd).
 """
 from __future__ import annotations
 
@@ -25,14 +30,16 @@ import math
 import torch
 from torch import nn
 
-ENCODINGS = ("deterministic", "probabilistic")
+ENCODINGS = ("deterministic", "probabilistic")  # the one list of encoder modes
 EPS = 1e-3  # eps of paper eq. 2
-MEAN_RANGE = (-3.0, 3.0)  # mu initialised evenly on the clipped range of the normalised obs
+OBS_CLIP = 3.0  # normalised observations lie in [-3, 3] (ObsNormalizer clips there; RateSAN divides by it)
+MEAN_RANGE = (-OBS_CLIP, OBS_CLIP)  # mu initialised evenly on the clipped range of the normalised obs
 STD_INIT = math.sqrt(0.15)  # sigma initialisation of the reference code
 
 
 class GaussianStimulation(torch.autograd.Function):
-    """A = exp(-1/2 ((s - mu)/sigma)^2) with the hand-derived gradients of supplementary Sec. 1.
+    """A = exp(-1/2 ((s - mu)/sigma)^2) (paper eq. 1) with the hand-derived gradients of
+    supplementary eq. 11.
 
     ``s`` is (B, N, 1), ``mu`` and ``sigma`` are (N, P); returns A of shape (B, N, P).
     """
@@ -56,7 +63,8 @@ class GaussianStimulation(torch.autograd.Function):
 
 
 class StraightThrough(torch.autograd.Function):
-    """Spikes in the forward pass, ``dL/dA = sum_t dL/do_t`` in the backward pass."""
+    """Spikes in the forward pass, ``dL/dA = sum_t dL/do_t`` in the backward pass (supplementary
+    Sec. 1, eq. 11: the gradient skips the spike generator). The one unfused home of this rule."""
 
     @staticmethod
     def forward(ctx, A, spikes):
@@ -97,7 +105,7 @@ class PopulationEncoder(nn.Module):
     ``forward(s, timesteps) -> (T, B, obs_dim * pop)`` with neurons ordered dimension-major
     (the P neurons of dimension 0, then those of dimension 1, ...). ``learnable=False`` freezes
     mu and sigma (the fixed-encoder ablation). ``manual_grad`` picks the hand-derived gradient
-    of supplementary Sec. 1 for mu and sigma; otherwise autograd differentiates eq. 1.
+    of supplementary eq. 11 for mu and sigma; otherwise autograd differentiates eq. 1.
     """
 
     def __init__(self, obs_dim: int, pop: int = 10, encoding: str = "deterministic",

@@ -1,0 +1,209 @@
+"""Run-folder glue for the commands that act on a trained run: evaluate, loihi, energy, convert,
+export-nir and the analyses' episode recordings.
+
+Each loads the run with ``rl.policy.load_run`` (the best policy by default, ``policy="final"``
+for the last one), hands the network to a domain module (``neuromorphic/``, ``study/``), runs
+the evaluation protocol where returns are needed, and returns a JSON-ready dict that records
+which policy it used. The domain modules never see a run folder.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .neuromorphic import energy, loihi, nir
+from .rl.config import UsageError
+from .rl.envs import EVAL_STREAM, episode_seed
+from .rl.policy import load_run
+from .rl.runs import CHECKPOINT, evaluate, load_checkpoint, write_json
+from .snn.inference import NumpyPopSAN, calls_per_second, numpy_policy
+from .snn.networks import MLPActor
+from .study import conversion
+
+
+def result_name(stem: str, policy: str) -> str:
+    """File name of a result kept in the run folder: the best policy's plainly, the final one's marked."""
+    return f"{stem}.json" if policy == "best" else f"{stem}_{policy}.json"
+
+
+def evaluate_run(run_dir, episodes: int = 10, seed: int | None = None, policy: str = "best") -> dict:
+    """Mean and std return of a run's deterministic policy over ``episodes`` evaluation episodes."""
+    pol = load_run(run_dir, policy)
+    returns = pol.evaluate(episodes, seed)
+    return {"run": str(run_dir), "env": pol.cfg.env, "algo": pol.cfg.algo, "actor": pol.cfg.actor,
+            "episodes": episodes, "mean_return": float(returns.mean()), "std_return": float(returns.std()),
+            **pol.describe()}
+
+
+def loihi_report(run_dir, episodes: int = 10, options: loihi.LoihiOptions | None = None, policy: str = "best") -> dict:
+    """Float PopSAN vs simulated Loihi on the same evaluation episodes (paper Table 1, rows 1-2)."""
+    pol = load_run(run_dir, policy)
+    net, post = pol.popsan("loihi")
+    cfg = pol.cfg
+    sim = loihi.LoihiPopSAN(net, options, seed=cfg.seed)
+
+    def act_float(obs):
+        with torch.no_grad():
+            return post(net(pol.observe(obs))[0].numpy())
+
+    def act_loihi(obs):
+        return post(sim(pol.observe(obs)[0].numpy())[0]).astype(np.float32)
+
+    torch.manual_seed(cfg.seed)
+    env = pol.make_env()
+    float_returns = evaluate(act_float, env, episodes, cfg.seed)
+    loihi_returns = evaluate(act_loihi, env, episodes, cfg.seed)
+    obs, _ = env.reset(seed=0)
+    speed = sim.inferences_per_second(pol.observe(obs)[0].numpy(), seconds=1.0)
+    env.close()
+    c = sim.counters
+    result = {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "episodes": episodes, **pol.describe(),
+              "options": vars(sim.opt),
+              "float": {"mean_return": float(float_returns.mean()), "std_return": float(float_returns.std())},
+              "loihi": {"mean_return": float(loihi_returns.mean()), "std_return": float(loihi_returns.std())},
+              "timesteps": net.timesteps, "reset": net.snn.options["reset"],
+              "layer_scales": [round(layer.scale, 2) for layer in sim.layers],
+              "overflows": {"current_wraps": c.current_wraps, "voltage_saturations": c.voltage_saturations},
+              "simulator_inferences_per_second": round(speed, 1)}
+    if sim.opt == loihi.LoihiOptions():  # the full chip model: kept in the run folder for `report`
+        write_json(Path(run_dir) / result_name("loihi", policy), result)
+    return result
+
+
+def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str = "best") -> dict:
+    """Rows in the layout of the paper's Table 2: its measurements, then this package's modelled energies."""
+    pol = load_run(run_dir, policy)
+    net, post = pol.popsan("energy")
+    cfg, spec = pol.cfg, pol.spec
+    sim = loihi.LoihiPopSAN(net, seed=cfg.seed)
+
+    def act(obs):
+        return post(sim(pol.observe(obs)[0].numpy())[0]).astype(np.float32)
+
+    env = pol.make_env()
+    returns = evaluate(act, env, episodes, cfg.seed)
+    env.close()
+    per_inf = sim.counters.per_inference()
+    popsan_uj = energy.loihi_energy_uj(per_inf)
+    macs = energy.mlp_macs(spec.obs_dim, spec.act_dim, cfg.hidden)
+    torch.set_num_threads(1)
+    mlp = MLPActor(spec.obs_dim, spec.act_dim, cfg.hidden)
+    one = torch.zeros(1, spec.obs_dim)
+    with torch.no_grad():
+        mlp_rate = calls_per_second(lambda: mlp(one), seconds)
+        popsan_torch_rate = calls_per_second(lambda: net(one), seconds)
+    fast = numpy_policy(net)
+    fast_path = "numpy" if isinstance(fast, NumpyPopSAN) else "torch (probabilistic encoding has no NumPy path)"
+    popsan_fast_rate = calls_per_second(lambda: fast(one[0].numpy()), seconds)
+    modelled = [
+        {"method": "PopSAN", "model": "Loihi op counts x Davies et al. 2018",
+         "uJ_per_inference": round(popsan_uj["total"], 3),
+         "breakdown_uJ": {k: round(v, 3) for k, v in popsan_uj.items() if k != "total"}},
+        {"method": "DNN", "model": "fp32 MACs x Horowitz 2014 (arithmetic only)",
+         "uJ_per_inference": round(energy.dnn_energy_uj(macs), 3)},
+        {"method": "DNN", "model": "fp32 MACs + one SRAM weight read each",
+         "uJ_per_inference": round(energy.dnn_energy_uj(macs, weight_reads="sram"), 3)},
+        {"method": "DNN", "model": "fp32 MACs + one DRAM weight read each",
+         "uJ_per_inference": round(energy.dnn_energy_uj(macs, weight_reads="dram"), 3)},
+    ]
+    for row in modelled[1:]:
+        row["dnn_over_popsan"] = round(row["uJ_per_inference"] / popsan_uj["total"], 2)
+    table = energy.PAPER_TABLE2
+    return {
+        "run": str(run_dir), "env": cfg.env, "episodes": episodes, **pol.describe(),
+        "loihi_mean_return": float(returns.mean()),
+        "paper_table2_measured": [dict(zip(["method", "device", "idle_W", "dynamic_W", "inferences_per_s",
+                                            "uJ_per_inference"], r)) for r in table],
+        "paper_ratio_tx2q_over_loihi": round(table[3][5] / table[4][5], 1),
+        "popsan_counts_per_inference": {k: round(v, 1) for k, v in per_inf.items()},
+        "dnn_macs_per_inference": macs,
+        "modelled": modelled,
+        "this_machine_inferences_per_s_1_thread": {"dnn_torch": round(mlp_rate), "popsan_torch": round(popsan_torch_rate),
+                                                    "popsan_single_observation_path": round(popsan_fast_rate),
+                                                    "popsan_single_observation_path_kind": fast_path},
+        "what_the_model_can_and_cannot_say": energy.LIMITS,
+    }
+
+
+def training_observations(run_dir, normalizer, limit: int = 20_000) -> torch.Tensor:
+    """Normalised training observations: the replay buffer of an off-policy run's checkpoint."""
+    ckpt = load_checkpoint(Path(run_dir) / CHECKPOINT)
+    replay = ckpt.get("replay") or {}
+    if "obs" not in replay or replay["obs"].numel() == 0:
+        raise UsageError(f"{run_dir} has no replay buffer in its checkpoint to record activation maxima from")
+    return normalizer(replay["obs"][-limit:])
+
+
+def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int = 10,
+                factors=conversion.FACTORS, policy: str = "best") -> dict:
+    """Convert a ``--actor popmlp`` TD3/DDPG run, grid-search the factor, report returns (JSON-ready)."""
+    pol = load_run(run_dir, policy)
+    cfg = pol.cfg
+    if cfg.actor != "popmlp":
+        raise UsageError(f"{run_dir} was trained with --actor {cfg.actor}; conversion needs a deep actor with "
+                         "PopSAN's architecture (train with --actor popmlp)")
+    if cfg.algo not in ("td3", "ddpg"):
+        raise UsageError(f"{run_dir} was trained with {cfg.algo}; conversion needs a td3 or ddpg run (its "
+                         "deterministic actor is converted, and its replay buffer gives the activation maxima)")
+    if reset not in ("hard", "soft"):
+        raise UsageError(f"--reset must be hard or soft, got {reset!r}")
+    actor = pol.agent.actor
+    maxima = conversion.activation_maxima(actor, training_observations(run_dir, pol.normalizer))
+    env = pol.make_env()
+
+    def returns(net, seeds=None):
+        def act(o):
+            with torch.no_grad():
+                return net(pol.observe(o))[0].numpy()
+        return evaluate(act, env, episodes, cfg.seed, seeds=seeds)
+
+    dnn = returns(actor)
+    best, search = conversion.grid_search(actor, maxima, returns, timesteps, reset, factors)
+    held_out_seeds = [episode_seed(cfg.seed + 1_000_003, EVAL_STREAM, i) for i in range(episodes)]
+    held = returns(conversion.convert(actor, maxima, best, timesteps, reset), held_out_seeds)
+    env.close()
+    result = {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "timesteps": timesteps, "reset": reset,
+              "episodes": episodes, **pol.describe(), "activation_maxima": [round(m, 4) for m in maxima],
+              "factor": best, "mean_return": float(search[best].mean()), "std_return": float(search[best].std()),
+              "held_out_mean_return": float(held.mean()), "held_out_std_return": float(held.std()),
+              "dnn_mean_return": float(dnn.mean()),
+              "grid": {str(g): round(float(r.mean()), 2) for g, r in search.items()}}
+    write_json(Path(run_dir) / result_name(f"conversion_T{timesteps}_{reset}", policy), result)
+    return result
+
+
+def load_conversions(run_dir) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted(Path(run_dir).glob("conversion_T*_*.json"))]
+
+
+def export_nir_run(run_dir, out, policy: str = "best") -> dict:
+    pol = load_run(run_dir, policy)
+    net, _ = pol.popsan("export-nir")
+    return {"written": str(nir.export_nir(net, out)), "layers": len(net.snn.layers), **pol.describe(),
+            "host": "population encoder and decoder stay on the host (graph metadata 'popsan_lite')"}
+
+
+@torch.no_grad()
+def episode_activity(run_dir, episodes: int = 3, policy: str = "best") -> dict:
+    """Output-population firing rates (steps, act_dim, out_pop) and actions (steps, act_dim) of a
+    PopSAN run on its evaluation episodes (the data of the receptive fields, paper Fig. 5b)."""
+    pol = load_run(run_dir, policy)
+    net, post = pol.popsan("episode_activity")
+    env = pol.make_env()
+    rates, actions = [], []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=episode_seed(pol.cfg.seed, EVAL_STREAM, i))
+        done = False
+        while not done:
+            a, spikes = net(pol.observe(obs), return_spikes=True)
+            out = spikes[f"layer{len(net.snn.layers)}"].mean(0)[0]  # firing rate of every output neuron
+            act = post(a[0].numpy())
+            rates.append(out.view(net.act_dim, -1).numpy())
+            actions.append(act)
+            obs, _, terminated, truncated, _ = env.step(act)
+            done = terminated or truncated
+    env.close()
+    return {"rates": np.array(rates), "actions": np.array(actions)}

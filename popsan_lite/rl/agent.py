@@ -1,0 +1,94 @@
+"""What every algorithm shares: the actor named by the config, the optimiser, Polyak averaging,
+the Gaussian log-probability, and the ``Agent`` base class (checkpointable parts, acting)."""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+from torch.autograd.graph import increment_version
+
+from ..snn.inference import SingleObservationPath
+from ..snn.networks import MLPActor, PopMLPActor, PopSAN
+from ..snn.ratesan import RateSAN
+from .config import SPIKING, TrainConfig
+from .envs import EnvSpec
+
+
+def make_actor(cfg: TrainConfig, spec: EnvSpec, output: str = "tanh") -> nn.Module:
+    """The actor named by ``cfg.actor`` (PopSAN, the deep MLP, RateSAN, or the deep actor with
+    PopSAN's architecture), mapping normalised observations to ``act_limit * tanh(a)``
+    (``output="tanh"``) or the raw ``a`` (``"none"``, SAC's Gaussian mean)."""
+    limit = spec.act_limit
+    if cfg.actor == "popsan":
+        return PopSAN(spec.obs_dim, spec.act_dim, hidden=cfg.hidden, timesteps=cfg.timesteps,
+                      in_pop=cfg.in_pop, out_pop=cfg.out_pop, encoding=cfg.encoding,
+                      learnable_encoder=not cfg.fixed_encoder, act_limit=limit, output=output,
+                      backward=cfg.backward, detach_reset=cfg.detach_reset)
+    if cfg.actor == "ratesan":
+        return RateSAN(spec.obs_dim, spec.act_dim, hidden=cfg.hidden, timesteps=cfg.timesteps, act_limit=limit,
+                       output=output, backward=cfg.backward, detach_reset=cfg.detach_reset)
+    if cfg.actor == "popmlp":
+        return PopMLPActor(spec.obs_dim, spec.act_dim, cfg.hidden, cfg.in_pop, cfg.out_pop, act_limit=limit,
+                           output=output, learnable_encoder=not cfg.fixed_encoder)
+    return MLPActor(spec.obs_dim, spec.act_dim, cfg.hidden, act_limit=limit, output=output)
+
+
+def adam(params, lr: float | None = None) -> torch.optim.Adam:
+    """Adam with the fused multi-tensor kernel (the same update rule, far fewer small ops).
+
+    The fused kernel updates parameters in place without bumping their autograd version
+    counters; a step hook bumps them, so that ``snn.inference.SingleObservationPath`` (and
+    anything else keyed on ``Tensor._version``) sees every optimiser step."""
+    kwargs = {} if lr is None else {"lr": lr}
+    opt = torch.optim.Adam(params, fused=True, **kwargs)
+    opt.register_step_post_hook(
+        lambda o, args, kw: increment_version([p for g in o.param_groups for p in g["params"]]))
+    return opt
+
+
+@torch.no_grad()
+def polyak_update(target: nn.Module, source: nn.Module, polyak: float) -> None:
+    """theta_targ <- polyak * theta_targ + (1 - polyak) * theta (one fused lerp for all tensors)."""
+    torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), 1.0 - polyak)
+
+
+def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor, std=None) -> torch.Tensor:
+    """log N(x; mean, exp(log_std)^2), summed over the last (action) dimension (SAC and PPO).
+    ``std``: exp(log_std) where the caller has it already (one autograd node for both uses)."""
+    std = log_std.exp() if std is None else std
+    return (-0.5 * ((x - mean) / std) ** 2 - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+class Agent:
+    """Base class. Subclasses fill ``self.parts`` (name -> module or optimiser) and implement
+    ``act(obs, deterministic)`` on normalised observations and ``update(batch) -> info``, where
+    ``info`` holds the losses and statistics as detached tensors (``metrics.csv``)."""
+
+    parts: dict
+
+    def __init__(self, cfg: TrainConfig, spec: EnvSpec):
+        self.cfg, self.spec = cfg, spec
+        self.device = torch.device(cfg.device)
+        self.parts = {}
+
+    def state_dict(self, optimisers: bool = True) -> dict:
+        return {name: part.state_dict() for name, part in self.parts.items()
+                if optimisers or not isinstance(part, torch.optim.Optimizer)}
+
+    def load_state_dict(self, state: dict) -> None:
+        for name, part in self.parts.items():
+            if name in state:
+                part.load_state_dict(state[name])
+
+    def policy_state(self) -> dict:
+        """What ``policy.pt`` keeps: the actor alone."""
+        return {"actor": self.actor.state_dict()}
+
+    @property
+    def actor(self) -> nn.Module:
+        return self.parts["actor"]
+
+    def spiking_net(self) -> nn.Module | None:
+        """The spiking network inside the actor (PopSAN or RateSAN), or None for a deep actor."""
+        return self.actor if self.cfg.actor in SPIKING else None

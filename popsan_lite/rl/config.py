@@ -1,0 +1,280 @@
+"""Training configuration: every hyperparameter, documented, with the paper's defaults.
+
+``TrainConfig`` is one run's settings, in the style of CleanRL's ``Args``: every field carries a
+one-line description, and ``python -m popsan_lite train --help`` shows it with the value the
+field resolves to for the chosen ``--algo``, ``--actor`` and ``--env``. Resolution and
+validation happen in one place, ``TrainConfig.__post_init__``: a field left at ``None`` takes
+the paper's default for the algorithm, actor and task (supplementary Sec. 2; where the paper
+is silent, the authors' reference code), and a config is either complete and valid or refused
+with a ``UsageError`` that names the option. Options that the chosen algorithm or actor does not
+use stay ``None`` and are refused if set, with the reason.
+
+The resolved config is written to the run folder's ``config.json``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass, field
+
+from ..snn.coding import ENCODINGS
+from ..snn.networks import BACKWARDS
+
+ALGOS = ("td3", "ddpg", "sac", "ppo")
+ACTORS = ("popsan", "mlp", "ratesan", "popmlp")  # popmlp: deep actor with PopSAN's architecture
+SPIKING = ("popsan", "ratesan")  # the one definition of "a spiking actor"
+POPULATION = ("popsan", "popmlp")  # actors with population encoder and decoder
+OFF_POLICY = ("td3", "ddpg", "sac")
+# Options that do not change what a run computes: a resumed run may change them.
+EXECUTION = ("threads", "device", "metrics_every")
+
+
+class UsageError(ValueError):
+    """A mistake in what the user asked for; the command line prints it as one sentence."""
+
+
+def default_encoding(algo: str, env: str) -> str:
+    """TD3/DDPG-PopSAN: probabilistic for Hopper and Walker2d, deterministic otherwise; SAC, PPO:
+    deterministic (supplementary Sec. 2)."""
+    if algo in ("td3", "ddpg") and env.split("-")[0] in ("Hopper", "Walker2d"):
+        return "probabilistic"
+    return "deterministic"
+
+
+def option(help: str, default=None, *, resolve=None, used_by=None, why: str = "", choices=None, cli: bool = True):
+    """A documented config field. ``resolve(algo, actor, env)`` gives a default that depends on
+    the run; ``used_by(algo, actor)`` says whether the run reads the field (``why`` says why not)."""
+    conditional = resolve is not None or used_by is not None
+    meta = {"help": help, "resolve": resolve or (lambda a, c, e: default), "used_by": used_by, "why": why,
+            "choices": choices, "cli": cli}
+    return field(default=None if conditional else default, metadata=meta)
+
+
+def _off_policy(algo, actor):
+    return algo in OFF_POLICY
+
+
+def _td3(algo, actor):
+    return algo in ("td3", "ddpg")
+
+
+def _ppo(algo, actor):
+    return algo == "ppo"
+
+
+def _spiking(algo, actor):
+    return actor in SPIKING
+
+
+def _population(algo, actor):
+    return actor in POPULATION
+
+
+NOT_OFF_POLICY = "PPO learns from its own rollouts, with no replay buffer or warm-up"
+NOT_PPO = "only PPO runs parallel rollouts with a clipped surrogate"
+NOT_SPIKING = "the actor is not spiking"
+NOT_POPULATION = "the actor has no population encoder and decoder"
+
+
+@dataclass
+class TrainConfig:
+    algo: str = option("the RL algorithm (TD3, DDPG = TD3 without its three additions, SAC, PPO)", "td3",
+                       choices=ALGOS)
+    actor: str = option("popsan: the spiking actor; mlp: the deep actor; ratesan: rate-coded spiking actor; "
+                        "popmlp: deep actor with PopSAN's architecture, for conversion", "popsan", choices=ACTORS)
+    env: str = option("gymnasium task id with a flat Box observation and bounded Box actions", "Pendulum-v1")
+    steps: int = option("environment steps to train for (the paper: 1M)", 1_000_000)
+    seed: int = option("random seed of the networks, exploration and episode resets (reference code: 0, 10, ..., 90)", 0)
+    device: str = option("torch device: cpu, cuda, cuda:N or mps", "cpu")
+    threads: int = option("torch CPU threads (torch.set_num_threads)", 1)
+    # -- common (supplementary Sec. 2) -------------------------------------------------------
+    gamma: float = option("reward discount factor", 0.99)
+    batch_size: int = option("minibatch size of every gradient step (PPO: of its minibatches)", 100)
+    max_ep_len: int = option("cap on the task's registered episode limit", 1000)
+    normalize_obs: bool = option("running mean/std observation normaliser, clipped to [-3, 3] (PPO: the "
+                                 "reference code's never updated; README Deviations)", True)
+    hidden: tuple = option("hidden layer sizes of every actor and critic", (256, 256))
+    # -- evaluation and logging (paper Sec. 3) ------------------------------------------------
+    eval_every: int = option("evaluate the deterministic policy every this many environment steps", 10_000)
+    eval_episodes: int = option("episodes per evaluation", 10)
+    metrics_every: int = option("write a metrics.csv row every this many gradient updates", 250)
+    # -- learning rates ----------------------------------------------------------------------
+    actor_lr: float = option("actor learning rate (PPO: with its log-std variable)",
+                             resolve=lambda a, c, e: ({"ppo": 5e-6}.get(a, 1e-4) if c in SPIKING
+                                                      else {"ppo": 1e-4}.get(a, 1e-3)))
+    critic_lr: float = option("critic learning rate", resolve=lambda a, c, e: 1e-4 if a == "ppo" else 1e-3)
+    log_std_lr: float = option("learning rate of SAC's separate log-std network", resolve=lambda a, c, e: 1e-3,
+                               used_by=lambda a, c: a == "sac" and c != "mlp",
+                               why="only SAC with a population or spiking actor has a separate log-std network "
+                                   "(the deep SAC actor's log-std head and PPO's log-std variable train at --actor-lr)")
+    # -- off-policy (TD3, DDPG, SAC) ---------------------------------------------------------
+    polyak: float = option("target networks: theta_targ <- polyak theta_targ + (1 - polyak) theta",
+                           resolve=lambda a, c, e: 0.995, used_by=_off_policy, why=NOT_OFF_POLICY)
+    replay_size: int = option("replay buffer capacity (transitions)", resolve=lambda a, c, e: 1_000_000,
+                              used_by=_off_policy, why=NOT_OFF_POLICY)
+    start_steps: int = option("uniform random actions for the first this many steps (reference code)",
+                              resolve=lambda a, c, e: 10_000, used_by=_off_policy, why=NOT_OFF_POLICY)
+    update_after: int = option("no gradient updates before this many steps", resolve=lambda a, c, e: 1_000,
+                               used_by=_off_policy, why=NOT_OFF_POLICY)
+    update_every: int = option("every this many steps, this many gradient updates", resolve=lambda a, c, e: 50,
+                               used_by=_off_policy, why=NOT_OFF_POLICY)
+    twin_critics: bool = option("two critics and the min over them (TD3's clipped double Q; SAC)",
+                                resolve=lambda a, c, e: a in ("td3", "sac"), used_by=lambda a, c: a in OFF_POLICY,
+                                why="PPO has one state-value critic")
+    # -- TD3 / DDPG --------------------------------------------------------------------------
+    act_noise: float = option("std of the Gaussian exploration noise", resolve=lambda a, c, e: 0.1, used_by=_td3,
+                              why="only TD3 and DDPG explore with additive noise")
+    target_noise: float = option("std of TD3's target-policy smoothing noise (0: none, as DDPG)",
+                                 resolve=lambda a, c, e: 0.2 if a == "td3" else 0.0, used_by=_td3,
+                                 why="only TD3 and DDPG have a target policy to smooth")
+    noise_clip: float = option("the smoothing noise is clipped to [-noise_clip, noise_clip]",
+                               resolve=lambda a, c, e: 0.5, used_by=_td3, why="only TD3 and DDPG smooth the target policy")
+    policy_delay: int = option("actor and target updates once per this many critic updates (DDPG: 1)",
+                               resolve=lambda a, c, e: 2 if a == "td3" else 1, used_by=_td3,
+                               why="only TD3 and DDPG delay the actor update")
+    # -- SAC ---------------------------------------------------------------------------------
+    alpha: float = option("SAC's fixed entropy coefficient", resolve=lambda a, c, e: 0.2,
+                          used_by=lambda a, c: a == "sac", why="only SAC has an entropy coefficient")
+    # -- PPO ---------------------------------------------------------------------------------
+    num_envs: int = option("parallel environments", resolve=lambda a, c, e: 10, used_by=_ppo, why=NOT_PPO)
+    rollout_steps: int = option("steps per environment and iteration (reference: 1000; README Deviations)",
+                                resolve=lambda a, c, e: 200, used_by=_ppo, why=NOT_PPO)
+    clip_ratio: float = option("clip range of the probability ratio", resolve=lambda a, c, e: 0.2, used_by=_ppo,
+                               why=NOT_PPO)
+    ent_coef: float = option("entropy bonus coefficient", resolve=lambda a, c, e: 0.001, used_by=_ppo, why=NOT_PPO)
+    vf_coef: float = option("value-loss coefficient", resolve=lambda a, c, e: 0.5, used_by=_ppo, why=NOT_PPO)
+    gae_lambda: float = option("GAE lambda", resolve=lambda a, c, e: 0.95, used_by=_ppo, why=NOT_PPO)
+    epochs: int = option("optimisation epochs per iteration", resolve=lambda a, c, e: 25, used_by=_ppo, why=NOT_PPO)
+    log_std_init: float = option("initial value of the state-independent log-std", resolve=lambda a, c, e: -0.5,
+                                 used_by=_ppo, why=NOT_PPO)
+    # -- spiking and population actors (paper Sec. 2.2) --------------------------------------
+    timesteps: int = option("SNN timesteps T per inference", resolve=lambda a, c, e: 5, used_by=_spiking,
+                            why=NOT_SPIKING)
+    in_pop: int = option("input population size per observation dimension", resolve=lambda a, c, e: 10,
+                         used_by=_population, why=NOT_POPULATION)
+    out_pop: int = option("output population size per action dimension", resolve=lambda a, c, e: 10,
+                          used_by=_population, why=NOT_POPULATION)
+    fixed_encoder: bool = option("freeze the receptive fields mu, sigma (the Fig. 5a ablation)",
+                                 resolve=lambda a, c, e: False, used_by=_population, why=NOT_POPULATION)
+    encoding: str = option("how the encoder turns stimulation A into spikes (paper eq. 2 or Bernoulli)",
+                           resolve=lambda a, c, e: default_encoding(a, e), used_by=lambda a, c: c == "popsan",
+                           why="only PopSAN has a spiking population encoder", choices=ENCODINGS)
+    backward: str = option("manual: the fused hand-derived BPTT; autograd: the step-by-step reference",
+                           resolve=lambda a, c, e: "manual", used_by=_spiking, why=NOT_SPIKING, choices=BACKWARDS)
+    detach_reset: bool = option("treat the reset (1 - o) as a constant in the backward, as the supplementary's "
+                                "equations do (README Deviations)", resolve=lambda a, c, e: True,
+                                used_by=_spiking, why=NOT_SPIKING)
+    # -- bookkeeping (written by the trainer) ------------------------------------------------
+    version: str = option("popsan_lite version", "", cli=False)
+    commit: str = option("git commit of the code that trained the run", "", cli=False)
+    command: str = option("the command line that started the run", "", cli=False)
+
+    def __post_init__(self):
+        if self.algo not in ALGOS:
+            raise UsageError(f"unknown algorithm {self.algo!r}; choose one of {', '.join(ALGOS)}")
+        if self.actor not in ACTORS:
+            raise UsageError(f"unknown actor {self.actor!r}; choose one of {', '.join(ACTORS)}")
+        self.hidden = tuple(self.hidden)
+        for f in dataclasses.fields(self):
+            value, meta = getattr(self, f.name), f.metadata
+            used_by = meta["used_by"]
+            if used_by is not None and not used_by(self.algo, self.actor):
+                if value is not None:
+                    raise UsageError(f"{flag(f.name)} is not used by {self.algo} with the {self.actor} actor: "
+                                     f"{meta['why']}; leave it out")
+            elif value is None:
+                setattr(self, f.name, meta["resolve"](self.algo, self.actor, self.env))
+        validate(self)
+
+    def uses(self, name: str) -> bool:
+        used_by = FIELDS[name].metadata["used_by"]
+        return used_by is None or used_by(self.algo, self.actor)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        """A saved config (``config.json``). Values of options the run does not use are dropped:
+        configs written before those options were refused carry placeholders there."""
+        unknown = set(d) - set(FIELDS)
+        if unknown:
+            raise UsageError(f"config has unknown fields {sorted(unknown)}; was it written by a newer popsan_lite?")
+        d = dict(d)
+        algo, actor = d.get("algo", "td3"), d.get("actor", "popsan")
+        for name, f in FIELDS.items():
+            used_by = f.metadata["used_by"]
+            if used_by is not None and not used_by(algo, actor):
+                d[name] = None
+        return cls(**d)
+
+
+FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
+
+
+def flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def make_config(algo: str = "td3", actor: str = "popsan", env: str = "Pendulum-v1", **overrides) -> TrainConfig:
+    """``TrainConfig(algo, actor, env, **overrides)``, refusing unknown option names clearly."""
+    bad = set(overrides) - set(FIELDS)
+    if bad:
+        raise UsageError(f"unknown option(s) {sorted(bad)}")
+    return TrainConfig(algo=algo, actor=actor, env=env, **overrides)
+
+
+def resume_config(saved: TrainConfig, given: dict, done_steps: int) -> TrainConfig:
+    """The config of a resumed run: the saved one, with ``--steps`` extended and execution options
+    (threads, device, metrics interval) changed; any other option that differs is refused."""
+    for name, value in given.items():
+        if name in EXECUTION or value is None:
+            continue
+        if name == "steps":
+            if value < done_steps:
+                raise UsageError(f"--steps {value} is below the {done_steps} steps this run has already trained; "
+                                 "a resumed run can only be extended")
+            continue
+        old = getattr(saved, name)
+        if (tuple(value) if name == "hidden" else value) != old:
+            raise UsageError(f"--resume continues the run as it was configured, but {flag(name)} {value!r} would change "
+                             f"it (it was trained with {old!r}); drop {flag(name)} or train a new run into another --out")
+    changes = {k: v for k, v in given.items() if v is not None and (k in EXECUTION or k == "steps")}
+    return dataclasses.replace(saved, **changes)
+
+
+DEVICE = re.compile(r"^(cpu|mps|cuda(:\d+)?)$")
+
+
+def validate(cfg: TrainConfig) -> None:
+    """Raise a UsageError naming the first invalid option and what would be valid."""
+    def used(names):
+        return [n for n in names if getattr(cfg, n) is not None]
+    for name in used(["steps", "batch_size", "replay_size", "max_ep_len", "update_every", "eval_every",
+                      "eval_episodes", "metrics_every", "num_envs", "rollout_steps", "epochs", "timesteps",
+                      "in_pop", "out_pop", "policy_delay", "threads"]):
+        if getattr(cfg, name) < 1:
+            raise UsageError(f"{flag(name)} must be at least 1, got {getattr(cfg, name)}")
+    for name in used(["start_steps", "update_after", "act_noise", "target_noise", "noise_clip", "alpha",
+                      "ent_coef", "vf_coef", "clip_ratio"]):
+        if getattr(cfg, name) < 0:
+            raise UsageError(f"{flag(name)} must be >= 0, got {getattr(cfg, name)}")
+    for name in used(["actor_lr", "critic_lr", "log_std_lr"]):
+        if not getattr(cfg, name) > 0:
+            raise UsageError(f"{flag(name)} must be positive, got {getattr(cfg, name)}")
+    for name in used(["gamma", "polyak", "gae_lambda"]):
+        if not 0.0 <= getattr(cfg, name) <= 1.0:
+            raise UsageError(f"{flag(name)} must lie in [0, 1], got {getattr(cfg, name)}")
+    for name, f in FIELDS.items():
+        choices, value = f.metadata["choices"], getattr(cfg, name)
+        if choices and value is not None and value not in choices:
+            raise UsageError(f"{flag(name)} must be one of {', '.join(choices)}, got {value!r}")
+    if any(h < 1 for h in cfg.hidden) or not cfg.hidden:
+        raise UsageError(f"--hidden needs one or more positive layer sizes, got {list(cfg.hidden)}")
+    if cfg.algo == "ppo" and cfg.batch_size > cfg.num_envs * cfg.rollout_steps:
+        raise UsageError(f"the PPO minibatch (--batch-size {cfg.batch_size}) is larger than one rollout "
+                         f"(--num-envs x --rollout-steps = {cfg.num_envs * cfg.rollout_steps})")
+    if not DEVICE.match(cfg.device):
+        raise UsageError(f"--device must be cpu, cuda, cuda:N or mps, got {cfg.device!r}")

@@ -1,0 +1,60 @@
+"""The off-policy loop shared by TD3, DDPG and SAC (Spinning Up's pseudocode, lines 4-11).
+
+    for each environment step:
+        4   a = uniform random for the first start_steps steps, else agent.act(s) (mu(s) + noise, or a sample)
+        5-7 step the environment; store (s, a, r, s', terminated) in the replay buffer
+            (a time-limit truncation is not a terminal state: it is stored with d = 0)
+        8   at an episode end, reset (each episode with its own seed, for exact resume)
+        9   after update_after steps, every update_every steps:
+        10-11   update_every times: sample a minibatch, normalise it, agent.update(batch)
+        evaluate and checkpoint every eval_every steps (``rl/runs.Run``)
+
+Observations are stored raw and normalised at sampling time with the running statistics, which
+are updated with every observation seen (``snn.networks.ObsNormalizer``).
+"""
+from __future__ import annotations
+
+import torch
+
+from .envs import EpisodeLog, make_env
+from .replay import ReplayBuffer
+from .runs import Run
+
+
+def train_off_policy(run: Run) -> None:
+    """Train ``run.agent`` (TD3, DDPG or SAC) until ``run.cfg.steps``, resuming from ``run.ckpt``."""
+    cfg, spec, agent, normalizer = run.cfg, run.spec, run.agent, run.normalizer
+    env = make_env(cfg.env, cfg.max_ep_len)
+    log = EpisodeLog(cfg.seed)
+    buf = ReplayBuffer(spec.obs_dim, spec.act_dim, cfg.replay_size)
+    if run.ckpt is not None:  # restore the buffer, and the environment mid-episode
+        buf.load_state_dict(run.ckpt["replay"])
+        log.load_state_dict(run.ckpt["episodes"])
+        obs = log.replay(env)
+    else:
+        obs, _ = env.reset(seed=log.seed())
+        normalizer.update(obs)
+    limit = spec.act_limit
+    while run.step < cfg.steps:
+        if run.step < cfg.start_steps:  # line 4
+            act = ((torch.rand(spec.act_dim) * 2.0 - 1.0) * limit).numpy()
+        else:
+            act = agent.act(normalizer.observe(obs))[0].cpu().numpy()
+        obs2, rew, terminated, truncated, _ = env.step(act)  # lines 5-6
+        log.record(0, act)
+        normalizer.update(obs2)
+        buf.add(obs, act, rew, obs2, terminated)  # line 7: truncation is not a terminal state
+        obs = obs2
+        if terminated or truncated:  # line 8
+            log.next_episode()
+            obs, _ = env.reset(seed=log.seed())
+            normalizer.update(obs)
+        run.advance()
+        if run.step >= cfg.update_after and run.step % cfg.update_every == 0:  # line 9
+            for _ in range(cfg.update_every):  # lines 10-11, then the algorithm's update
+                batch = {k: v.to(agent.device) for k, v in buf.sample(cfg.batch_size).items()}
+                batch["obs"], batch["next_obs"] = normalizer(batch["obs"]), normalizer(batch["next_obs"])
+                run.log_metrics(agent.update(batch), 1, batch["obs"])
+        if run.eval_due():
+            run.evaluate_and_checkpoint({"replay": buf.state_dict(), "episodes": log.state_dict()})
+    env.close()

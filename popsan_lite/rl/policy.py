@@ -1,0 +1,94 @@
+"""``load_run(run_dir) -> Policy``: the one way any command turns a run folder into actions.
+
+``Policy.act(raw_obs)`` is the deterministic action of the run's actor for a raw environment
+observation (the mean for SAC and PPO), normalised with the run's saved statistics: what the
+evaluation protocol runs. ``policy="best"`` (the default everywhere) loads ``best_policy.pt``,
+the actor at the run's best evaluation, as the authors deployed it; ``"final"`` loads
+``policy.pt``, the actor at the last evaluation. Commands that need the spiking network itself
+(Loihi, energy, NIR) take ``Policy.popsan()``: the PopSAN and the map from its output to the
+action.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..snn.networks import ObsNormalizer
+from .algorithms import build_agent
+from .config import TrainConfig, UsageError
+from .envs import EnvSpec, make_env
+from .runs import RunFolder, evaluate
+
+POLICIES = ("best", "final")
+
+
+@dataclass
+class Policy:
+    run_dir: Path
+    cfg: TrainConfig
+    spec: EnvSpec
+    agent: object
+    normalizer: ObsNormalizer
+    which: str  # "best" or "final"
+    file: str  # the file it was loaded from
+    step: int  # the training step of that evaluation
+    mean_return: float | None  # that evaluation's mean return (None for old run folders)
+
+    def observe(self, raw_obs) -> torch.Tensor:
+        """Raw observation(s) -> the normalised float32 batch the actor takes."""
+        return self.normalizer.observe(raw_obs)
+
+    @torch.no_grad()
+    def act(self, raw_obs) -> np.ndarray:
+        """The deterministic action (act_dim,) for one raw observation."""
+        return self.agent.act(self.observe(raw_obs), deterministic=True)[0].cpu().numpy()
+
+    def make_env(self):
+        return make_env(self.cfg.env, self.cfg.max_ep_len)
+
+    def evaluate(self, episodes: int = 10, seed: int | None = None, seeds=None) -> np.ndarray:
+        """Returns of the evaluation protocol (``rl/runs.evaluate``) on ``episodes`` episodes."""
+        env = self.make_env()
+        try:
+            return evaluate(self.act, env, episodes, self.cfg.seed if seed is None else seed, seeds)
+        finally:
+            env.close()
+
+    def popsan(self, command: str = "this command"):
+        """(PopSAN, post): the run's spiking network and the map from its output to the action
+        (identity for TD3, DDPG and PPO; ``limit * tanh`` for SAC, whose PopSAN gives the mean)."""
+        if self.cfg.actor != "popsan":
+            raise UsageError(f"{self.run_dir} was trained with --actor {self.cfg.actor}; {command} needs a PopSAN "
+                             "run (train with --actor popsan)")
+        if self.cfg.algo == "sac":
+            limit = self.spec.act_limit
+            return self.agent.actor.mean_net, lambda a: limit * np.tanh(a)
+        return self.agent.actor, lambda a: a
+
+    def describe(self) -> dict:
+        """Which policy a result used, for its JSON."""
+        return {"policy": self.which, "policy_file": self.file, "policy_step": self.step,
+                "policy_eval_return": self.mean_return}
+
+
+def load_run(run_dir, policy: str = "best") -> Policy:
+    """The deterministic policy of a run folder: ``best_policy.pt`` or ``policy.pt`` (``weights_only``)."""
+    if policy not in POLICIES:
+        raise UsageError(f"--policy must be one of {', '.join(POLICIES)}, got {policy!r}")
+    folder = RunFolder(run_dir)
+    if not folder.path.is_dir():
+        raise UsageError(f"{folder.path} is not a run folder (no such directory); give a folder written by "
+                         "`popsan_lite train`")
+    ckpt = folder.load_policy_file(policy)
+    cfg = TrainConfig.from_dict(ckpt["config"])
+    cfg.device = "cpu"
+    spec = EnvSpec(**ckpt["spec"])
+    agent = build_agent(cfg, spec)
+    agent.load_state_dict(ckpt["agent"])
+    normalizer = ObsNormalizer(spec.obs_dim, enabled=cfg.normalize_obs)
+    normalizer.load_state_dict(ckpt["normalizer"])
+    return Policy(folder.path, cfg, spec, agent, normalizer, policy, ckpt["policy_file"], int(ckpt["step"]),
+                  ckpt.get("mean_return"))

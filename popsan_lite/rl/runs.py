@@ -1,0 +1,402 @@
+"""Run folders: the files, the lock, checkpoints, progress and metrics, and the evaluation protocol.
+
+A run folder holds
+
+* ``config.json``: every hyperparameter (``rl/config.py``), the package version, commit and command;
+* ``progress.csv``: one row per evaluation (step, mean and std return, episodes, wall seconds);
+* ``metrics.csv``: every ``metrics_every`` gradient updates, the losses, Q values, entropy or KL,
+  throughput and, for spiking actors, the dead / saturated / gradient-blocked neuron fractions;
+* ``checkpoint.pt``: everything needed to resume (networks, optimisers, normaliser, replay
+  buffer, RNG state, environment log, progress rows);
+* ``policy.pt`` (the actor at the last evaluation) and ``best_policy.pt`` (the actor at the best
+  evaluation so far, with its step and return: what the authors deployed);
+* ``curve.png``, and ``tensorboard/`` with ``--tensorboard``.
+
+Every file is written to a unique temporary name and renamed into place (``os.replace`` is
+atomic), in an order that keeps them consistent (policies, then the checkpoint, then the files
+derived from it), so a run killed at any moment resumes with nothing lost or duplicated. While a
+process trains into a folder it holds an exclusive lock on ``.lock`` (``fcntl.flock``): a second
+trainer is refused with the holder's pid. Checkpoints are plain tensors and numbers and load
+with ``torch.load(..., weights_only=True)``: a checkpoint is data, never code.
+
+The evaluation protocol (paper Sec. 3): every ``eval_every`` steps, ``eval_episodes`` episodes of
+the deterministic policy on a separate environment, each reset with a fixed seed.
+"""
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses
+import fcntl
+import io
+import json
+import math
+import os
+import pickle
+import subprocess
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import TrainConfig, UsageError
+from .envs import EVAL_STREAM, episode_seed
+
+PROGRESS_FIELDS = ["step", "mean_return", "std_return", "episodes", "wall_seconds"]
+FORMAT = "popsan_lite/1"
+CONFIG, PROGRESS, METRICS, CURVE = "config.json", "progress.csv", "metrics.csv", "curve.png"
+CHECKPOINT, POLICY, BEST_POLICY, LOCK = "checkpoint.pt", "policy.pt", "best_policy.pt", ".lock"
+POLICY_FILES = {"best": BEST_POLICY, "final": POLICY}
+
+
+# -- files ----------------------------------------------------------------------------------
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to a unique temporary file beside ``path``, then rename it into place."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def write_json(path: Path, obj) -> None:
+    atomic_write_bytes(path, (json.dumps(obj, indent=2) + "\n").encode())
+
+
+def write_progress(path: Path, rows: list[list]) -> None:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(PROGRESS_FIELDS)
+    for step, mean, std, episodes, wall in rows:
+        writer.writerow([int(step), f"{mean:.4f}", f"{std:.4f}", int(episodes), f"{wall:.2f}"])
+    atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def read_progress(path: Path) -> list[dict]:
+    with open(path) as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def read_metrics(path: Path) -> list[dict]:
+    """The rows of a ``metrics.csv`` as dicts of floats (empty cells: NaN)."""
+    with open(path) as f:
+        return [{k: float(v) if v != "" else math.nan for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def save_checkpoint(path: Path, payload: dict) -> None:
+    buf = io.BytesIO()
+    torch.save({"format": FORMAT, **payload}, buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_checkpoint(path: Path, map_location="cpu") -> dict:
+    """Load a checkpoint as data only. Refuses anything that is not plain tensors and containers,
+    and says so separately when the file is damaged (with the intact files that remain)."""
+    path = Path(path)
+    if not path.exists():
+        raise UsageError(f"no checkpoint at {path}; is this a run folder written by `popsan_lite train`?")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        if "weights only" in str(exc).lower() or "weights_only" in str(exc).lower():
+            raise UsageError(f"refusing to load {path}: it is not a plain-data popsan_lite checkpoint "
+                             f"(it holds objects that would run code when unpickled)") from None
+        raise UsageError(damaged_message(path, exc)) from None
+    except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise UsageError(damaged_message(path, exc)) from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise UsageError(f"{path} is not a {FORMAT} checkpoint")
+    return ckpt
+
+
+def damaged_message(path: Path, exc: Exception) -> str:
+    """One sentence: the file is damaged, and which files of the same folder are intact."""
+    reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    others = [name for name in (BEST_POLICY, POLICY, CHECKPOINT)
+              if name != path.name and (path.parent / name).exists() and zipfile.is_zipfile(path.parent / name)]
+    if path.name == CHECKPOINT:
+        hint = (f"training cannot resume from it, but {' and '.join(others)} in the same folder "
+                "look intact and still serve evaluate, loihi, convert and energy") if others else \
+            "no intact policy file is left in the folder; train the run again"
+    elif others:
+        hint = f"use {others[0]} from the same folder instead" + (
+            " (--policy best or --policy final)" if others[0] in POLICY_FILES.values() else "")
+    else:
+        hint = "no intact checkpoint is left in the folder; train the run again"
+    return f"{path} is damaged ({type(exc).__name__}: {reason}); {hint}"
+
+
+def plot_curve(path: Path, rows: list[list], title: str) -> None:
+    """``curve.png``, drawn with matplotlib's object API: no pyplot, so the caller's backend (a
+    notebook's inline figures, say) is left alone."""
+    from matplotlib.figure import Figure
+
+    steps = np.array([r[0] for r in rows])
+    mean = np.array([r[1] for r in rows])
+    std = np.array([r[2] for r in rows])
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
+    ax.plot(steps, mean, marker="o", ms=3)
+    ax.fill_between(steps, mean - 0.5 * std, mean + 0.5 * std, alpha=0.3, label="mean ± std/2 over episodes")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("evaluation return")
+    ax.set_title(title)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def git_commit() -> str:
+    """The commit of the package's source tree, with ``-dirty`` for uncommitted changes ("" if none)."""
+    try:
+        here = Path(__file__).resolve().parent
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+        return out.stdout.strip() + ("-dirty" if dirty else "") if out.returncode == 0 else ""
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+# -- the evaluation protocol ------------------------------------------------------------------
+def evaluate(act, env, episodes: int, run_seed: int, seeds=None) -> np.ndarray:
+    """Returns of ``episodes`` episodes of the deterministic policy ``act(obs) -> action``.
+
+    Episode i is reset with ``episode_seed(run_seed, EVAL_STREAM, i)`` (or ``seeds[i]``), so every
+    evaluation of a run, and every policy evaluated on the same seeds, sees the same start states.
+    """
+    returns = []
+    for i in range(episodes):
+        seed = seeds[i] if seeds is not None else episode_seed(run_seed, EVAL_STREAM, i)
+        obs, _ = env.reset(seed=seed)
+        total, done = 0.0, False
+        while not done:
+            obs, rew, terminated, truncated, _ = env.step(act(obs))
+            total += float(rew)
+            done = terminated or truncated
+        returns.append(total)
+    return np.array(returns)
+
+
+# -- the folder -------------------------------------------------------------------------------
+class RunFolder:
+    """The files of one run folder, and its lock. Knows nothing of agents or algorithms."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        if self.path.exists() and not self.path.is_dir():
+            raise UsageError(f"{self.path} is a file, not a folder; give --out a folder for the run")
+
+    def __truediv__(self, name: str) -> Path:
+        return self.path / name
+
+    def create(self) -> None:
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"cannot create the run folder {self.path} ({exc.strerror}); "
+                             "choose an --out you can write to") from None
+        if not os.access(self.path, os.W_OK):
+            raise UsageError(f"the run folder {self.path} is not writable; choose an --out you can write to")
+
+    @contextlib.contextmanager
+    def lock(self):
+        """Hold an exclusive lock on the folder while training; refuse if another process holds it."""
+        self.create()
+        fd = os.open(self / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+                raise UsageError(f"{self.path} is being trained by another process (pid {holder}); wait for it "
+                                 "to finish or stop it, or choose another --out") from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            yield self
+        finally:
+            os.close(fd)  # closing the descriptor releases the lock
+
+    def has_checkpoint(self) -> bool:
+        return (self / CHECKPOINT).exists()
+
+    def is_finished(self) -> bool:
+        """Whether the run reached its configured budget (from ``progress.csv``, cheap to read)."""
+        if not (self / CONFIG).exists() or not (self / PROGRESS).exists():
+            return False
+        cfg = json.loads((self / CONFIG).read_text())
+        rows = read_progress(self / PROGRESS)
+        return bool(rows) and int(rows[-1]["step"]) >= int(cfg["steps"])
+
+    def read_config(self) -> TrainConfig:
+        return TrainConfig.from_dict(json.loads((self / CONFIG).read_text()))
+
+    def write_config(self, cfg: TrainConfig) -> None:
+        write_json(self / CONFIG, cfg.to_dict())
+
+    def load_policy_file(self, which: str = "best") -> dict:
+        """The checkpoint of ``best_policy.pt`` (``which="best"``) or ``policy.pt`` (``"final"``).
+        A run written before best policies were kept falls back to ``policy.pt``, and says so."""
+        if which not in POLICY_FILES:
+            raise UsageError(f"--policy must be best or final, got {which!r}")
+        path = self / POLICY_FILES[which]
+        if which == "best" and not path.exists() and (self / POLICY).exists():
+            ckpt = load_checkpoint(self / POLICY)
+            ckpt["policy_file"] = POLICY + " (the run kept no best_policy.pt)"
+            return ckpt
+        if not path.exists():
+            raise UsageError(f"{self.path} holds no {path.name}; is it a run folder written by `popsan_lite train` "
+                             "that reached its first evaluation?")
+        ckpt = load_checkpoint(path)
+        ckpt["policy_file"] = path.name
+        return ckpt
+
+    # metrics.csv: appended as training goes; cut back to the checkpoint when a run resumes
+    def append_metrics(self, row: dict) -> None:
+        path = self / METRICS
+        new = not path.exists() or path.stat().st_size == 0
+        with open(path, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(row), lineterminator="\n")
+            if new:
+                writer.writeheader()
+            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+
+    def truncate_metrics(self, step: int) -> None:
+        """Keep the metrics rows up to environment step ``step`` (the checkpoint a run resumes
+        from); later rows, and a half-written last line, are dropped: the resumed run rewrites them."""
+        path = self / METRICS
+        if not path.exists():
+            return
+        lines = path.read_text().splitlines(keepends=True)
+        if not lines:
+            return
+        header, keep = lines[0], []
+        width = header.count(",")
+        for line in lines[1:]:
+            if not line.endswith("\n") or line.count(",") != width:
+                break
+            if int(line.split(",", 1)[0]) > step:
+                break
+            keep.append(line)
+        atomic_write_bytes(path, "".join([header, *keep]).encode())
+
+
+# -- one training run, as the loops see it ----------------------------------------------------
+class Run:
+    """A run in progress: its folder, config, agent, normaliser and evaluation env, the step count
+    and progress rows. Built by ``rl/train.py``; the loops (``rl/offpolicy.py``,
+    ``rl/onpolicy.py``) call ``advance``, ``eval_due``, ``evaluate_and_checkpoint`` and
+    ``log_metrics``."""
+
+    def __init__(self, folder: RunFolder, cfg: TrainConfig, spec, agent, normalizer, eval_env,
+                 ckpt: dict | None = None, tensorboard=None):
+        self.folder, self.cfg, self.spec, self.agent = folder, cfg, spec, agent
+        self.normalizer, self.eval_env, self.ckpt, self.tb = normalizer, eval_env, ckpt, tensorboard
+        self.rows: list[list] = []
+        self.step, self.updates, self.wall_before = 0, 0, 0.0
+        self.metric_sums: dict = {}
+        if ckpt is not None:
+            self.rows = [list(r) for r in ckpt["progress"]]
+            self.step, self.wall_before = int(ckpt["step"]), float(ckpt["wall_seconds"])
+            self.updates = int(ckpt.get("updates", 0))
+            self.metric_sums = {k: [float(s), int(n)] for k, (s, n) in ckpt.get("metric_sums", {}).items()}
+            folder.truncate_metrics(self.step)
+        self.started = time.perf_counter()
+        self.last_metrics = (self.step, self.wall())
+        self.bar = None  # the tqdm bar, set by train()
+
+    def wall(self) -> float:
+        return self.wall_before + time.perf_counter() - self.started
+
+    def advance(self, n: int = 1) -> None:
+        """``n`` more environment steps."""
+        self.step += n
+        if self.bar is not None:
+            self.bar.update(n)
+
+    def eval_due(self) -> bool:
+        last = int(self.rows[-1][0]) if self.rows else 0
+        return self.step // self.cfg.eval_every > last // self.cfg.eval_every or self.step >= self.cfg.steps
+
+    # -- metrics ----------------------------------------------------------------------------
+    def log_metrics(self, info: dict, updates: int, obs: torch.Tensor) -> None:
+        """Fold one update's ``info`` (tensors or floats) in; every ``metrics_every`` updates write
+        their means, throughput and (spiking actors) the spike statistics on ``obs``."""
+        for k, v in info.items():
+            s = self.metric_sums.setdefault(k, [0.0, 0])
+            s[0] += float(v)
+            s[1] += 1
+        before = self.updates // self.cfg.metrics_every
+        self.updates += updates
+        if self.updates // self.cfg.metrics_every == before:
+            return
+        from ..snn.monitor import spike_statistics
+
+        step0, wall0 = self.last_metrics
+        wall = self.wall()
+        row = {"step": self.step, "updates": self.updates}
+        row.update({k: s / n for k, (s, n) in sorted(self.metric_sums.items()) if n})
+        net = self.agent.spiking_net()
+        if net is not None:
+            row.update(spike_statistics(net, obs))
+        row["steps_per_second"] = (self.step - step0) / max(wall - wall0, 1e-9)
+        row["wall_seconds"] = wall
+        self.folder.append_metrics(row)
+        if self.tb is not None:
+            for k, v in row.items():
+                if k not in ("step", "updates"):
+                    self.tb.add_scalar(f"train/{k}", v, self.step)
+        self.metric_sums, self.last_metrics = {}, (self.step, wall)
+
+    # -- evaluation and checkpoints ----------------------------------------------------------
+    def act_deterministic(self, obs: np.ndarray) -> np.ndarray:
+        return self.agent.act(self.normalizer.observe(obs), deterministic=True)[0].cpu().numpy()
+
+    def evaluate_and_checkpoint(self, extra: dict) -> None:
+        """Evaluate (the protocol above), then write policies, checkpoint, progress and curve."""
+        cfg, folder = self.cfg, self.folder
+        returns = evaluate(self.act_deterministic, self.eval_env, cfg.eval_episodes, cfg.seed)
+        row = [self.step, float(returns.mean()), float(returns.std()), len(returns), self.wall()]
+        best_before = max((r[1] for r in self.rows), default=-math.inf)
+        self.rows.append(row)
+        common = {"config": cfg.to_dict(), "spec": dataclasses.asdict(self.spec), "step": self.step,
+                  "mean_return": row[1], "normalizer": self.normalizer.state_dict()}
+        policy = {**common, "agent": self.agent.policy_state()}
+        save_checkpoint(folder / POLICY, policy)
+        if row[1] > best_before:  # the actor at the best evaluation so far (written before the checkpoint)
+            save_checkpoint(folder / BEST_POLICY, policy)
+        rng = {"torch": torch.get_rng_state()}
+        if torch.cuda.is_available():
+            rng["cuda"] = torch.cuda.get_rng_state_all()
+        save_checkpoint(folder / CHECKPOINT, {
+            **common, "wall_seconds": row[4], "agent": self.agent.state_dict(), "rng": rng, "progress": self.rows,
+            "updates": self.updates, "metric_sums": {k: torch.tensor(v, dtype=torch.float64)
+                                                     for k, v in self.metric_sums.items()}, **extra})
+        write_progress(folder / PROGRESS, self.rows)
+        plot_curve(folder / CURVE, self.rows, f"{cfg.algo.upper()}-{cfg.actor} on {cfg.env} (seed {cfg.seed})")
+        if self.tb is not None:
+            self.tb.add_scalar("eval/mean_return", row[1], self.step)
+            self.tb.flush()
+        if self.bar is not None:
+            self.bar.set_postfix(eval_return=f"{row[1]:.1f}")
+
+    def summary(self) -> dict:
+        means = [r[1] for r in self.rows]
+        best = int(np.argmax(means)) if means else None
+        return {"run": str(self.folder.path), "algo": self.cfg.algo, "actor": self.cfg.actor, "env": self.cfg.env,
+                "seed": self.cfg.seed, "steps": self.step, "final_return": means[-1] if means else math.nan,
+                "best_return": means[best] if means else math.nan,
+                "best_step": int(self.rows[best][0]) if means else None, "wall_seconds": round(self.wall(), 1),
+                "steps_per_second": round(self.step / max(self.wall(), 1e-9), 1)}

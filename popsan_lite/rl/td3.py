@@ -1,0 +1,118 @@
+"""TD3 (Fujimoto et al. 2018), and DDPG (Lillicrap et al. 2015) as its special case, with a PopSAN
+or deep actor (paper Sec. 2.1).
+
+Key equations, for a minibatch (s, a, r, s', d) of normalised observations (d = 1 only for a
+true terminal state, never for a time-limit truncation):
+
+    target action   a'(s') = clip(mu_targ(s') + clip(eps, -c, c), -limit, limit),  eps ~ N(0, sigma)
+    target          y = r + gamma (1 - d) min_i Q_targ,i(s', a'(s'))
+    critic loss     L_Q = sum_i mean_B (Q_i(s, a) - y)^2
+    actor loss      L_pi = - mean_B Q_1(s, mu(s))                (every policy_delay critic updates)
+    targets         phi_targ,i <- rho phi_targ,i + (1 - rho) phi_i,   theta_targ <- rho theta_targ + (1 - rho) theta
+
+TD3's three additions to DDPG are the twin critics with the min (clipped double-Q), the target
+policy smoothing noise (sigma = target_noise = 0.2, c = noise_clip = 0.5) and the delayed actor
+and target updates (policy_delay = 2). DDPG is TD3 without all three: one critic, sigma = 0,
+policy_delay = 1; ``--algo ddpg`` sets exactly those three defaults (``rl/config.py``). The values
+0.5, 2 and the schedule are the reference code's (Spinning Up's), not stated in the paper.
+
+Pseudocode (Spinning Up's TD3, lines 11-17; the interaction, lines 4-8, is ``rl/offpolicy.py``):
+
+    11  sample a minibatch B from the replay buffer                   offpolicy.train_off_policy
+    12  compute the target actions a'(s')                             TD3.compute_target
+    13  compute the targets y                                         TD3.compute_target
+    14  one gradient step on L_Q                                      TD3.compute_loss_q, TD3.update
+    15  if it is time for a policy update (delay):                    TD3.update
+    16      one gradient step on L_pi                                 TD3.compute_loss_pi, TD3.update
+    17      Polyak-average every target network                       agent.polyak_update
+
+For PopSAN the critic's gradient dQ/da is the paper's nabla_a L (Sec. 2.3): it flows through the
+decoder, the spiking layers (the hand-derived BPTT, ``snn/bptt.py``) and the encoder.
+"""
+from __future__ import annotations
+
+import copy
+
+import torch
+import torch.nn.functional as F
+
+from ..snn.inference import SingleObservationPath
+from ..snn.networks import QCritic
+from .agent import Agent, adam, make_actor, polyak_update
+
+
+class TD3(Agent):
+    def __init__(self, cfg, spec):
+        super().__init__(cfg, spec)
+        dev = self.device
+        self.actor_ = make_actor(cfg, spec).to(dev)
+        self.actor_targ = copy.deepcopy(self.actor_).requires_grad_(False)
+        n_q = 2 if cfg.twin_critics else 1  # DDPG: one critic
+        self.qs = torch.nn.ModuleList(QCritic(spec.obs_dim, spec.act_dim, cfg.hidden) for _ in range(n_q)).to(dev)
+        self.qs_targ = copy.deepcopy(self.qs).requires_grad_(False)
+        self.actor_opt = adam(self.actor_.parameters(), cfg.actor_lr)
+        self.critic_opt = adam(self.qs.parameters(), cfg.critic_lr)
+        self.n_updates = 0
+        self.fast_actor = SingleObservationPath(self.actor_)
+        self.parts = {"actor": self.actor_, "actor_targ": self.actor_targ, "critics": self.qs,
+                      "critics_targ": self.qs_targ, "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        """Pseudocode line 4: mu(s), plus Gaussian exploration noise unless ``deterministic``."""
+        a = self.fast_actor(obs)
+        if not deterministic:
+            a = (a + self.cfg.act_noise * torch.randn_like(a)).clamp(-self.spec.act_limit, self.spec.act_limit)
+        return a
+
+    @torch.no_grad()
+    def compute_target(self, batch: dict, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """Lines 12-13: y = r + gamma (1 - d) min_i Q_targ,i(s', a'(s')). ``noise`` is the standard
+        normal draw behind eps (drawn here when None)."""
+        cfg, limit = self.cfg, self.spec.act_limit
+        r, s2, d = batch["rew"], batch["next_obs"], batch["done"]
+        a2 = self.actor_targ(s2)
+        if cfg.target_noise > 0:  # target policy smoothing (TD3 only)
+            noise = torch.randn_like(a2) if noise is None else noise
+            eps = (noise * cfg.target_noise).clamp(-cfg.noise_clip, cfg.noise_clip)
+            a2 = (a2 + eps).clamp(-limit, limit)
+        q_targ = torch.stack([q(s2, a2) for q in self.qs_targ]).min(0).values
+        return r + cfg.gamma * (1.0 - d) * q_targ
+
+    def compute_loss_q(self, batch: dict, noise: torch.Tensor | None = None):
+        """Line 14: L_Q = sum_i mean_B (Q_i(s, a) - y)^2. Returns (loss, info)."""
+        y = self.compute_target(batch, noise)
+        q_values = [q(batch["obs"], batch["act"]) for q in self.qs]
+        loss = sum(F.mse_loss(q, y) for q in q_values)
+        return loss, {"critic_loss": loss.detach(), "q": q_values[0].detach().mean()}
+
+    def compute_loss_pi(self, batch: dict) -> torch.Tensor:
+        """Line 16: L_pi = - mean_B Q_1(s, mu(s))."""
+        s = batch["obs"]
+        return -self.qs[0](s, self.actor_(s)).mean()
+
+    def update(self, batch: dict, noise: torch.Tensor | None = None) -> dict:
+        """One TD3 update (lines 12-17). Returns the losses as detached tensors."""
+        loss_q, info = self.compute_loss_q(batch, noise)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss_q.backward()
+        self.critic_opt.step()
+        self.n_updates += 1
+        if self.n_updates % self.cfg.policy_delay == 0:
+            self.qs.requires_grad_(False)  # the actor's step leaves the critics' gradients alone
+            loss_pi = self.compute_loss_pi(batch)
+            self.actor_opt.zero_grad(set_to_none=True)
+            loss_pi.backward()
+            self.actor_opt.step()
+            self.qs.requires_grad_(True)
+            polyak_update(self.actor_targ, self.actor_, self.cfg.polyak)
+            polyak_update(self.qs_targ, self.qs, self.cfg.polyak)
+            info["actor_loss"] = loss_pi.detach()
+        return info
+
+    def state_dict(self, optimisers: bool = True) -> dict:
+        return {**super().state_dict(optimisers), "n_updates": self.n_updates}
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        self.n_updates = int(state.get("n_updates", 0))

@@ -1,0 +1,93 @@
+"""``train(cfg, out)``: the entry point that turns a config into a trained run folder.
+
+It takes the folder's lock, sets threads, seed and device, builds the evaluation environment,
+the agent and the observation normaliser, restores them from the checkpoint when resuming, and
+hands them to the algorithm's loop (``rl/offpolicy.py`` for TD3, DDPG and SAC,
+``rl/onpolicy.py`` for PPO), which calls the run folder (``rl/runs.py``) to evaluate, log and
+checkpoint. To follow TD3-PopSAN from here to one update, read ``rl/offpolicy.py``, then
+``rl/td3.py`` (``TD3.update``), then ``snn/networks.py`` (``PopSAN``) and ``snn/bptt.py``.
+"""
+from __future__ import annotations
+
+import torch
+
+from ..version import __version__
+from ..snn.networks import ObsNormalizer
+from .algorithms import LOOPS, build_agent
+from .config import TrainConfig, UsageError, resume_config
+from .envs import env_spec, make_env
+from .runs import CHECKPOINT, Run, RunFolder, git_commit, load_checkpoint
+
+
+def resolve_device(name: str) -> torch.device:
+    dev = torch.device(name)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise UsageError(f"--device {name} was asked for but this machine has no CUDA GPU; use --device cpu")
+    if dev.type == "mps" and not torch.backends.mps.is_available():
+        raise UsageError(f"--device {name} was asked for but MPS is not available; use --device cpu")
+    return dev
+
+
+def tensorboard_writer(folder: RunFolder):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        raise UsageError("--tensorboard needs the tensorboard package, which is not installed; install it with "
+                         'pip install "popsan_lite[tensorboard]" or leave --tensorboard out') from None
+    return SummaryWriter(str(folder / "tensorboard"))
+
+
+def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = True, steps: int | None = None,
+          changes: dict | None = None, tensorboard: bool = False, command: str = "") -> dict:
+    """Train ``cfg`` into the run folder ``out``, or continue the run there with ``resume``.
+
+    Resuming uses the saved config; ``steps`` extends it, and ``changes`` (options given again on
+    the command line) may change only execution settings (``rl/config.resume_config``). Returns a
+    summary dict (steps, final and best return, wall time)."""
+    from tqdm.auto import tqdm
+
+    folder = RunFolder(out)
+    with folder.lock():
+        ckpt = None
+        if resume:
+            if not folder.has_checkpoint():
+                raise UsageError(f"--resume: {folder.path} holds no checkpoint.pt to continue from "
+                                 "(it is written at the first evaluation)")
+            ckpt = load_checkpoint(folder / CHECKPOINT)
+            given = dict(changes or {})
+            if steps is not None:
+                given["steps"] = steps
+            cfg = resume_config(TrainConfig.from_dict(ckpt["config"]), given, int(ckpt["step"]))
+        elif cfg is None:
+            raise UsageError("a new run needs a configuration")
+        elif folder.has_checkpoint():
+            raise UsageError(f"{folder.path} already holds a run; pass --resume to continue it or choose another --out")
+        resolve_device(cfg.device)
+        torch.set_num_threads(cfg.threads)
+        torch.manual_seed(cfg.seed)
+        if not resume:
+            cfg.version, cfg.commit, cfg.command = __version__, git_commit(), command
+        eval_env = make_env(cfg.env, cfg.max_ep_len)
+        spec = env_spec(eval_env)
+        agent = build_agent(cfg, spec)
+        normalizer = ObsNormalizer(spec.obs_dim, enabled=cfg.normalize_obs).to(agent.device)
+        if ckpt is not None:
+            agent.load_state_dict(ckpt["agent"])
+            normalizer.load_state_dict(ckpt["normalizer"])
+            torch.set_rng_state(ckpt["rng"]["torch"])
+            if "cuda" in ckpt["rng"] and torch.cuda.is_available():
+                torch.cuda.set_rng_state_all(ckpt["rng"]["cuda"])
+        folder.write_config(cfg)
+        run = Run(folder, cfg, spec, agent, normalizer, eval_env, ckpt,
+                  tensorboard=tensorboard_writer(folder) if tensorboard else None)
+        try:
+            if run.step < cfg.steps:
+                with tqdm(total=cfg.steps, initial=run.step, disable=not progress, unit="step", mininterval=0.5,
+                          desc=f"{cfg.algo}-{cfg.actor} {cfg.env}") as run.bar:
+                    LOOPS[cfg.algo](run)
+                run.bar = None
+        finally:
+            eval_env.close()
+            if run.tb is not None:
+                run.tb.close()
+        return run.summary()

@@ -1,0 +1,56 @@
+"""How the spiking layers behave on a batch: dead, saturated and gradient-blocked neurons.
+
+With the rectangular pseudo-gradient (supplementary eq. 7), a neuron passes gradient at step t
+only if its voltage lies in the window ``|v_t - V_th| < a``. A layer whose neurons never fire
+(dead) or fire at every step (saturated) carries no information, and an output neuron whose
+voltage never enters the window passes no gradient at all: when that holds for every output
+neuron, the actor stops learning (a PopSAN-TD3 Hopper run once collapsed to a constant saturated
+action this way). ``spike_statistics`` measures these fractions; the training loops log them to
+``metrics.csv`` (``rl/runs.py``).
+"""
+from __future__ import annotations
+
+import torch
+
+
+@torch.no_grad()
+def layer_statistics(snn, x: torch.Tensor) -> list[dict]:
+    """Per LIF layer of ``snn`` (a ``SpikingMLP``) driven by input spikes ``x`` (T, B, N_0).
+
+    For each layer: ``dead`` = fraction of neurons that never fire (any step, any sample),
+    ``saturated`` = fraction that fire at every step for every sample, ``no_gradient`` = fraction
+    whose voltage never enters the pseudo-gradient window. Runs the reference step loop
+    (Algorithm 1) to see the voltages; draws no random numbers.
+    """
+    states = [layer.init_state(x.shape[1]) for layer in snn.layers]
+    fired = [torch.zeros_like(s[0], dtype=torch.bool) for s in states]  # ever fired (B, N)
+    silent = [torch.zeros_like(s[0], dtype=torch.bool) for s in states]  # ever silent
+    in_window = [torch.zeros_like(s[0], dtype=torch.bool) for s in states]
+    for t in range(x.shape[0]):
+        o = x[t]
+        for k, layer in enumerate(snn.layers):
+            o, states[k] = layer(o, states[k])
+            v = states[k][1]
+            fired[k] |= o > 0
+            silent[k] |= o == 0
+            in_window[k] |= (v - layer.v_th).abs() < layer.window
+    return [{"dead": float((~f.any(0)).float().mean()), "saturated": float((~s.any(0)).float().mean()),
+             "no_gradient": float((~w.any(0)).float().mean())}
+            for f, s, w in zip(fired, silent, in_window)]
+
+
+@torch.no_grad()
+def spike_statistics(net, obs: torch.Tensor) -> dict:
+    """``layer_statistics`` of a spiking actor (PopSAN or RateSAN) on normalised observations,
+    flattened to ``{"layer1_dead": ..., "layer1_saturated": ..., ..., "output_no_gradient": ...}``.
+
+    The random state is restored afterwards, so monitoring never changes a training run (the
+    probabilistic encoder and RateSAN draw their input spikes)."""
+    devices = [obs.device] if obs.device.type == "cuda" else []
+    with torch.random.fork_rng(devices=devices):
+        stats = layer_statistics(net.snn, net.input_spikes(obs))
+    out = {}
+    for k, layer in enumerate(stats, start=1):
+        out[f"layer{k}_dead"], out[f"layer{k}_saturated"] = layer["dead"], layer["saturated"]
+    out["output_no_gradient"] = stats[-1]["no_gradient"]
+    return out

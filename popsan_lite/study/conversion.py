@@ -1,0 +1,62 @@
+"""DNN-to-SNN conversion (supplementary Sec. 3; Table 1's "DNN-SNN" rows).
+
+1. Train a deep actor with PopSAN's architecture (``--actor popmlp``): the population
+   stimulation A of eq. 1 in, ReLU layers of PopSAN's sizes, non-negative population activities
+   out, PopSAN's grouped decoder (``snn.networks.PopMLPActor``).
+2. Copy its parameters into a PopSAN with layer-wise rescaling. With lambda_k the maximum
+   activation of layer k on training observations (lambda_0 = 1: the input A is a rate in [0, 1]),
+
+       W_k^SNN = g * W_k * lambda_(k-1) / lambda_k,     b_k^SNN = g * b_k / lambda_k,
+
+   so that every layer's largest activation maps to the largest firing rate ("bias factor =
+   max output of the layer, weight factor = max of the previous layer / max of this layer"); the
+   decoder reads rates, so its weights are multiplied by lambda_K to undo the last division.
+3. Choose the global factor g in {0.1, 0.2, ..., 1.0} by grid search: the factor with the highest
+   average return over the evaluation episodes. Hard reset (H) zeroes the voltage after a
+   spike; soft reset (S) subtracts the threshold, keeping the surplus.
+
+The run-folder command (``commands.convert_run``) also reports the converted network's return
+on *held-out* episode seeds, since the grid-search return is selected on its own episodes and
+is biased upward.
+"""
+from __future__ import annotations
+
+import torch
+
+from ..snn.networks import PopMLPActor, PopSAN
+
+FACTORS = tuple(round(0.1 * i, 1) for i in range(1, 11))
+
+
+@torch.no_grad()
+def activation_maxima(actor: PopMLPActor, obs: torch.Tensor) -> list[float]:
+    """lambda_k: the largest activation of each layer over ``obs`` (normalised observations)."""
+    return [max(float(a.max()), 1e-8) for a in actor.activations(obs)]
+
+
+@torch.no_grad()
+def convert(actor: PopMLPActor, maxima, factor: float = 1.0, timesteps: int = 5, reset: str = "hard") -> PopSAN:
+    """The converted SNN: a PopSAN whose layers carry the rescaled DNN parameters."""
+    hidden = tuple(layer.out_features for layer in actor.layers[:-1])
+    net = PopSAN(actor.obs_dim, actor.act_dim, hidden=hidden, timesteps=timesteps, in_pop=actor.encoder.pop,
+                 out_pop=actor.decoder.pop, encoding="deterministic", act_limit=actor.act_limit,
+                 output=actor.output, reset=reset)
+    net.encoder.mu.copy_(actor.encoder.mu)
+    net.encoder.sigma.copy_(actor.encoder.sigma)
+    lam_prev = 1.0
+    for snn_layer, layer, lam in zip(net.snn.layers, actor.layers, maxima):
+        snn_layer.fc.weight.copy_(factor * layer.weight * lam_prev / lam)
+        snn_layer.fc.bias.copy_(factor * layer.bias / lam)
+        lam_prev = lam
+    net.decoder.weight.copy_(actor.decoder.weight * maxima[-1])
+    net.decoder.bias.copy_(actor.decoder.bias)
+    return net
+
+
+def grid_search(actor: PopMLPActor, maxima, evaluate, timesteps: int = 5, reset: str = "hard",
+                factors=FACTORS) -> tuple[float, dict]:
+    """Step 3: the factor g with the highest mean of ``evaluate(net)`` (an array of episode
+    returns) over ``factors``; returns (g, {g: returns})."""
+    search = {g: evaluate(convert(actor, maxima, g, timesteps, reset)) for g in factors}
+    best = max(search, key=lambda g: search[g].mean())
+    return best, search
