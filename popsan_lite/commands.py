@@ -9,16 +9,19 @@ which policy it used. The domain modules never see a run folder.
 from __future__ import annotations
 
 import json
+import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from .neuromorphic import energy, loihi, nir
-from .rl.config import UsageError
+from .rl.config import UsageError, make_config
 from .rl.envs import EVAL_STREAM, episode_seed
 from .rl.policy import load_run
 from .rl.runs import CHECKPOINT, evaluate, load_checkpoint, write_json
+from .rl.train import train
 from .snn.inference import NumpyPopSAN, calls_per_second, numpy_policy
 from .snn.networks import MLPActor
 from .study import conversion
@@ -207,3 +210,30 @@ def episode_activity(run_dir, episodes: int = 3, policy: str = "best") -> dict:
             done = terminated or truncated
     env.close()
     return {"rates": np.array(rates), "actions": np.array(actions)}
+
+
+# The small checkpoints shipped in notebooks/checkpoints/ (TD3-PopSAN on InvertedPendulum-v5,
+# 20k steps, seed 0), by name -> the train options that differ; each config.json records the
+# exact command and commit that trained it.
+CHECKPOINTS = Path(__file__).resolve().parents[1] / "notebooks" / "checkpoints"
+SHIPPED = {"ip_td3_popsan": {}, "ip_td3_popsan_fixed": {"fixed_encoder": True}, "ip_td3_popsan_out2": {"out_pop": 2}}
+
+
+def shipped_run(name: str, retrain: bool = False, smoke: bool = False, out_root="runs/retrained") -> Path:
+    """The shipped run folder ``name``, or, with ``retrain`` (or when it is missing), a fresh run
+    trained with the same options into ``out_root/name``; says loudly that it retrains."""
+    if name not in SHIPPED:
+        raise UsageError(f"no shipped checkpoint named {name!r}; the shipped ones are {', '.join(SHIPPED)}")
+    path = CHECKPOINTS / name
+    if not retrain and (path / "policy.pt").exists():
+        return path
+    out = Path(out_root) / name
+    steps = 300 if smoke else 20_000
+    why = "RETRAIN is set" if retrain else f"{path} is missing"
+    print(f"WARNING: {why}: training {name} again into {out} ({steps:,} steps; several minutes at full budget)",
+          file=sys.stderr, flush=True)
+    shutil.rmtree(out, ignore_errors=True)
+    train(make_config("td3", "popsan", "InvertedPendulum-v5", steps=steps, start_steps=min(1_000, steps // 3),
+                      update_after=min(1_000, steps // 3), eval_every=max(steps // 10, 100),
+                      eval_episodes=1 if smoke else 10, seed=0, **SHIPPED[name]), out, progress=not smoke)
+    return out

@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..snn.monitor import spike_statistics
 from .config import TrainConfig, UsageError
 from .envs import EVAL_STREAM, episode_seed
 
@@ -342,8 +343,6 @@ class Run:
         self.updates += updates
         if self.updates // self.cfg.metrics_every == before:
             return
-        from ..snn.monitor import spike_statistics
-
         step0, wall0 = self.last_metrics
         wall = self.wall()
         row = {"step": self.step, "updates": self.updates}

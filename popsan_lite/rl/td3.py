@@ -99,7 +99,7 @@ class TD3(Agent):
         self.critic_opt.step()
         self.n_updates += 1
         if self.n_updates % self.cfg.policy_delay == 0:
-            self.qs.requires_grad_(False)  # the actor's step leaves the critics' gradients alone
+            self.qs.requires_grad_(False)  # the actor step leaves the critics (and their gradients) alone
             loss_pi = self.compute_loss_pi(batch)
             self.actor_opt.zero_grad(set_to_none=True)
             loss_pi.backward()

@@ -1,0 +1,264 @@
+"""Run folders and the configuration: the lock, bad --out paths, damaged checkpoints, extended
+runs, resume refusing changed options, options an algorithm does not use, the recorded command,
+best and final policies, metrics.csv and the spike monitor."""
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from popsan_lite.cli import main
+from popsan_lite.commands import convert_run
+from popsan_lite.rl.config import TrainConfig, UsageError, make_config
+from popsan_lite.rl.policy import load_run
+from popsan_lite.rl.replay import ReplayBuffer
+from popsan_lite.rl.runs import RunFolder, load_checkpoint, read_metrics, read_progress
+from popsan_lite.rl.train import train
+from popsan_lite.snn.bptt import spiking_mlp
+from popsan_lite.snn.monitor import spike_statistics
+from popsan_lite.snn.networks import PopSAN
+
+TINY = dict(eval_every=300, eval_episodes=1, hidden=(32, 32), start_steps=200, update_after=200)
+
+
+def tiny_td3(actor="mlp", **kw):
+    return make_config("td3", actor, "Pendulum-v1", **{"steps": 600, **TINY, **kw})
+
+
+def one_sentence(capsys, code, argv):
+    assert main(argv) == code
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "Traceback" not in err and err.count("\n") == 1, err
+    return err
+
+
+# -- bugs found by reading and probing ------------------------------------------------------------
+def test_an_extended_run_samples_only_real_transitions(tmp_path):
+    train(tiny_td3(), tmp_path / "run", progress=False)
+    train(None, tmp_path / "run", resume=True, progress=False, steps=900)
+    replay = load_checkpoint(tmp_path / "run" / "checkpoint.pt")["replay"]
+    assert replay["size"] == 900 and replay["ptr"] == 900
+    obs = replay["obs"]  # Pendulum's observation (cos, sin, thdot) is never all zero: cos^2 + sin^2 = 1
+    assert torch.allclose(obs[:, 0] ** 2 + obs[:, 1] ** 2, torch.ones(900), atol=1e-5)
+
+
+def test_a_buffer_saved_full_and_loaded_into_a_larger_capacity_keeps_every_row():
+    small = ReplayBuffer(1, 1, 4)
+    for i in range(6):  # wraps: rows hold 4, 5, 2, 3 with the pointer at 2
+        small.add([i], [0], i, [i], False)
+    big = ReplayBuffer(1, 1, 10)
+    big.load_state_dict(small.state_dict())
+    assert big.size == 4 and big.ptr == 4 and big.obs[:4, 0].tolist() == [2, 3, 4, 5]  # oldest first
+    big.add([6], [0], 6, [6], False)
+    assert big.obs[:5, 0].tolist() == [2, 3, 4, 5, 6]  # appended, nothing overwritten
+    same = ReplayBuffer(1, 1, 4)
+    same.load_state_dict(small.state_dict())  # same capacity: storage order kept (exact resume)
+    assert same.ptr == 2 and same.obs[:, 0].tolist() == [4, 5, 2, 3]
+
+
+def test_a_second_trainer_on_the_same_folder_is_refused_with_the_holders_pid(tmp_path, capsys):
+    out = tmp_path / "run"
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time; from popsan_lite.rl.runs import RunFolder\n"
+        f"with RunFolder({str(out)!r}).lock():\n    print('locked', flush=True); time.sleep(60)")],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        err = one_sentence(capsys, 2, ["train", "--algo", "td3", "--actor", "mlp", "--steps", "300", "--quiet", "--out", str(out)])
+        assert f"being trained by another process (pid {holder.pid})" in err
+        assert not (out / "config.json").exists()  # the refused trainer wrote nothing
+    finally:
+        holder.kill()
+        holder.wait()
+    train(tiny_td3(steps=300), out, progress=False)  # released with the process: trains now
+
+
+def test_temporary_files_have_unique_names(tmp_path):
+    from popsan_lite.rl import runs
+    runs.atomic_write_bytes(tmp_path / "a.json", b"1")
+    runs.atomic_write_bytes(tmp_path / "a.json", b"2")
+    assert (tmp_path / "a.json").read_bytes() == b"2" and sorted(p.name for p in tmp_path.iterdir()) == ["a.json"]
+
+
+def test_out_that_is_a_file_or_cannot_be_created(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    err = one_sentence(capsys, 2, ["train", "--steps", "300", "--quiet", "--out", str(f)])
+    assert "is a file, not a folder" in err
+    err = one_sentence(capsys, 2, ["train", "--steps", "300", "--quiet", "--out", str(f / "sub")])
+    assert "cannot create the run folder" in err
+
+
+def test_convert_refuses_a_ppo_popmlp_run_in_one_sentence(tmp_path, capsys):
+    cfg = make_config("ppo", "popmlp", "Pendulum-v1", steps=300, eval_every=300, eval_episodes=1, hidden=(16, 16),
+                      num_envs=2, rollout_steps=150, epochs=1, batch_size=50)
+    train(cfg, tmp_path / "run", progress=False)
+    err = one_sentence(capsys, 2, ["convert", str(tmp_path / "run"), "--episodes", "1"])
+    assert "was trained with ppo; conversion needs a td3 or ddpg run" in err and "sac" not in err.lower()
+    with pytest.raises(UsageError):
+        convert_run(tmp_path / "run")
+
+
+@pytest.mark.parametrize("argv0", ["/usr/local/bin/popsan-lite", "/x/popsan_lite/__main__.py"])
+def test_the_command_is_recorded_however_the_package_was_started(argv0, tmp_path, monkeypatch, capsys):
+    argv = ["train", "--actor", "mlp", "--steps", "300", "--start-steps", "100", "--update-after", "100",
+            "--eval-every", "300", "--eval-episodes", "1", "--hidden", "16", "16", "--quiet", "--out", str(tmp_path / "r")]
+    monkeypatch.setattr(sys, "argv", [argv0, *argv])
+    assert main() == 0  # as the console script or python -m calls it: arguments from sys.argv
+    command = json.loads((tmp_path / "r" / "config.json").read_text())["command"]
+    assert command == "python -m popsan_lite " + " ".join(argv)
+
+
+def test_input_spikes_that_require_grad_still_pass_the_stimulation_gradient():
+    torch.manual_seed(0)
+    W1, b1 = torch.randn(4, 3, dtype=torch.float64, requires_grad=True), torch.zeros(4, dtype=torch.float64)
+    x = (torch.rand(5, 2, 3, dtype=torch.float64) < 0.5).double().requires_grad_()
+    stim = torch.rand(2, 3, dtype=torch.float64, requires_grad=True)
+    (out,) = spiking_mlp(x, [W1], [b1], 0.5, 0.75, 0.5, 0.5, stim=stim)
+    out.sum().backward()
+    assert x.grad is not None and stim.grad is not None
+    assert torch.allclose(stim.grad, x.grad.sum(0))  # straight-through: dL/dA = sum_t dL/do_t
+
+
+def test_a_truncated_checkpoint_is_reported_as_damaged_with_the_intact_files(tmp_path):
+    train(tiny_td3(steps=300), tmp_path / "run", progress=False)
+    path = tmp_path / "run" / "checkpoint.pt"
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(UsageError, match=r"checkpoint.pt is damaged .*best_policy.pt and policy.pt in the same folder look intact"):
+        load_checkpoint(path)
+    assert load_run(tmp_path / "run").act(np.zeros(3, np.float32)).shape == (1,)  # the policy still serves
+    best = tmp_path / "run" / "best_policy.pt"
+    best.write_bytes(b"PK\x03\x04 not really")
+    with pytest.raises(UsageError, match=r"best_policy.pt is damaged .*use policy.pt .*--policy"):
+        load_run(tmp_path / "run")
+
+
+# -- the configuration ----------------------------------------------------------------------------
+def test_a_directly_built_config_is_complete():
+    cfg = TrainConfig(algo="td3", actor="popsan")
+    assert (cfg.actor_lr, cfg.critic_lr, cfg.twin_critics, cfg.policy_delay, cfg.target_noise) == (1e-4, 1e-3, True, 2, 0.2)
+    assert TrainConfig(algo="ppo").actor_lr == 5e-6 and TrainConfig(algo="ppo").start_steps is None
+    assert TrainConfig(algo="sac", actor="popsan").log_std_lr == 1e-3
+    with pytest.raises(UsageError, match="--actor-lr must be positive"):
+        TrainConfig(actor_lr=-1.0)
+
+
+@pytest.mark.parametrize("algo, actor, option, reason", [
+    ("ppo", "popsan", {"log_std_lr": 1e-3}, "train at --actor-lr"),
+    ("ppo", "mlp", {"start_steps": 5}, "no replay buffer"),
+    ("sac", "popsan", {"target_noise": 0.1}, "only TD3 and DDPG"),
+    ("td3", "mlp", {"encoding": "probabilistic"}, "only PopSAN"),
+    ("td3", "mlp", {"timesteps": 15}, "not spiking"),
+    ("td3", "popsan", {"num_envs": 4}, "only PPO"),
+])
+def test_options_an_algorithm_does_not_use_are_refused(algo, actor, option, reason):
+    with pytest.raises(UsageError, match=rf"--{next(iter(option)).replace('_', '-')} is not used by {algo}.*{reason}"):
+        make_config(algo, actor, **option)
+
+
+def test_help_shows_the_resolved_values(capsys):
+    assert main(["train", "--algo", "ppo", "--actor", "popsan", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "actor learning rate (PPO: with its log-std variable) (default for ppo/popsan: 5e-06)" in text
+    assert "(not used by ppo with the popsan actor" in text and "{deterministic,probabilistic}" in text
+    assert main(["train", "--algo", "td3", "--env", "Hopper-v5", "--help"]) == 0
+    assert "(default for td3/popsan: probabilistic)" in " ".join(capsys.readouterr().out.split())
+
+
+def test_resume_refuses_a_flag_that_would_change_the_run(tmp_path, capsys):
+    base = ["train", "--algo", "td3", "--actor", "mlp", "--steps", "300", "--start-steps", "100", "--update-after", "100",
+            "--eval-every", "300", "--eval-episodes", "1", "--hidden", "16", "16", "--quiet", "--out", str(tmp_path / "r")]
+    assert main(base) == 0
+    capsys.readouterr()
+    err = one_sentence(capsys, 2, ["train", "--out", str(tmp_path / "r"), "--resume", "--actor-lr", "0.01", "--quiet"])
+    assert "--actor-lr 0.01 would change it" in err
+    err = one_sentence(capsys, 2, ["train", "--out", str(tmp_path / "r"), "--resume", "--steps", "100", "--quiet"])
+    assert "can only be extended" in err
+    assert main(["train", "--out", str(tmp_path / "r"), "--resume", "--steps", "600", "--threads", "2",
+                 "--hidden", "16", "16", "--quiet"]) == 0  # extending, an execution option, an unchanged value
+    assert [int(r["step"]) for r in read_progress(tmp_path / "r" / "progress.csv")] == [300, 600]
+
+
+# -- best and final policies ----------------------------------------------------------------------
+def test_best_policy_is_the_actor_of_the_best_evaluation(tmp_path, monkeypatch):
+    from popsan_lite.rl import runs
+    scores = iter([-100.0, -50.0, -300.0])  # best at the second evaluation
+    monkeypatch.setattr(runs, "evaluate", lambda *a, **k: np.array([next(scores)]))
+    train(tiny_td3(steps=900), tmp_path / "r", progress=False)
+    best, final = load_run(tmp_path / "r", "best"), load_run(tmp_path / "r", "final")
+    assert (best.step, best.mean_return, final.step, final.mean_return) == (600, -50.0, 900, -300.0)
+    assert best.describe()["policy_file"] == "best_policy.pt" and final.describe()["policy"] == "final"
+    obs = np.array([1.0, 0.0, 0.5], np.float32)
+    assert not np.allclose(best.act(obs), final.act(obs))
+
+
+# -- metrics and the spike monitor ----------------------------------------------------------------
+def test_metrics_csv_rows_and_resume(tmp_path):
+    train(tiny_td3(steps=900, metrics_every=100), tmp_path / "r", progress=False)
+    rows = read_metrics(tmp_path / "r" / "metrics.csv")
+    assert [int(r["updates"]) for r in rows] == list(range(100, 701, 100))  # 700 updates after step 200
+    assert all(np.isfinite(r["critic_loss"]) and np.isfinite(r["q"]) and r["steps_per_second"] > 0 for r in rows)
+    # a run killed after its checkpoint: metrics rows past it are cut when it resumes, not duplicated
+    folder = RunFolder(tmp_path / "r")
+    with open(folder / "metrics.csv", "a") as f:
+        f.write("950,750,1.0,2.0\n950,80")  # a row past the checkpoint and a half-written line
+    folder.truncate_metrics(900)
+    assert [int(r["updates"]) for r in read_metrics(folder / "metrics.csv")] == list(range(100, 701, 100))
+
+
+def test_spike_monitor_on_hand_built_silent_and_saturated_layers():
+    net = PopSAN(2, 1, hidden=(4, 3), out_pop=5)
+    with torch.no_grad():
+        l1, l2, l3 = (layer.fc for layer in net.snn.layers)
+        l1.weight.zero_(), l1.bias.fill_(-5.0)  # never reaches the threshold: dead, v = -5 far outside the window
+        l2.weight.zero_(), l2.bias.fill_(5.0)  # fires at every step: saturated
+        l3.weight.zero_(), l3.bias.fill_(0.2)  # v = .2, .35, .2625 + .2 ... inside the window |v - .5| < .5, some spikes
+    stats = spike_statistics(net, torch.randn(64, 2))
+    assert stats["layer1_dead"] == 1.0 and stats["layer1_saturated"] == 0.0
+    assert stats["layer2_dead"] == 0.0 and stats["layer2_saturated"] == 1.0
+    assert stats["output_no_gradient"] == 0.0
+    with torch.no_grad():
+        l3.bias.fill_(-3.0)  # every output voltage at or below -3: no pseudo-gradient anywhere
+    assert spike_statistics(net, torch.randn(64, 2))["output_no_gradient"] == 1.0
+
+
+def test_monitoring_does_not_consume_random_numbers():
+    net = PopSAN(3, 1, hidden=(8, 8), encoding="probabilistic")
+    torch.manual_seed(0)
+    spike_statistics(net, torch.zeros(4, 3))
+    after = torch.rand(1)
+    torch.manual_seed(0)
+    assert torch.equal(torch.rand(1), after)
+
+
+def test_tensorboard_logging(tmp_path, capsys):
+    pytest.importorskip("tensorboard")
+    argv = ["train", "--actor", "mlp", "--steps", "300", "--start-steps", "100", "--update-after", "100",
+            "--eval-every", "300", "--eval-episodes", "1", "--hidden", "16", "16", "--metrics-every", "50",
+            "--tensorboard", "--quiet", "--out", str(tmp_path / "r")]
+    assert main(argv) == 0
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    events = list((tmp_path / "r" / "tensorboard").glob("events.out.tfevents.*"))
+    acc = EventAccumulator(str(events[0].parent))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {"eval/mean_return", "train/critic_loss", "train/steps_per_second"} <= tags
+    assert acc.Scalars("eval/mean_return")[0].step == 300
+
+
+def test_tensorboard_missing_is_one_sentence(tmp_path, capsys, monkeypatch):
+    import builtins
+    real = builtins.__import__
+
+    def no_tensorboard(name, *args, **kwargs):
+        if name.startswith("torch.utils.tensorboard"):
+            raise ImportError("No module named 'tensorboard'")
+        return real(name, *args, **kwargs)
+    monkeypatch.setattr(builtins, "__import__", no_tensorboard)
+    err = one_sentence(capsys, 2, ["train", "--actor", "mlp", "--steps", "300", "--tensorboard", "--quiet",
+                                   "--out", str(tmp_path / "r")])
+    assert 'pip install "popsan_lite[tensorboard]"' in err
