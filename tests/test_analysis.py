@@ -140,22 +140,66 @@ def test_report_aggregation_exact_maxima_std_and_missing_cells(tmp_path):
     write_run(tmp_path, "e", "td3", "popsan", "Hopper-v5", 0, [(10, 5.0)], in_pop=2)
     agg = aggregate(find_runs(tmp_path))
     g = agg[("td3", "PopSAN", "Hopper-v5")]
-    # across-seed averages: 150, 200, 300 -> max 300 at step 30, std of (200, 400) = 100
-    assert g["best_mean"] == 300.0 and g["best_step"] == 30 and g["best_std"] == 100.0 and g["seeds"] == [0, 10]
+    # (a) across-seed averages 150, 200, 300 -> max 300 at step 30, std of (200, 400) = 100
+    assert (g["max_of_mean"], g["max_of_mean_step"], g["max_of_mean_std"], g["seeds"]) == (300.0, 30, 100.0, [0, 10])
+    # (b) each seed's best: 300 and 400 -> mean 350, std 50
+    assert (g["mean_of_best"], g["mean_of_best_std"], g["mean_of_best_seeds"]) == (350.0, 50.0, 2)
     assert ("td3", "PopSAN (in_pop=2)", "Hopper-v5") in agg
     columns, rows = table(find_runs(tmp_path))
     by_method = {r["method"]: r for r in rows}
-    assert by_method["TD3 PopSAN"]["Hopper-v5"] == "300.0 (σ 100.0)"
+    assert by_method["TD3 PopSAN"]["Hopper-v5 max of mean"] == "300.0 (σ 100.0)"
+    assert by_method["TD3 PopSAN"]["Hopper-v5 mean of best"] == "350.0 (σ 50.0)"
+    assert by_method["TD3 PopSAN"]["Hopper-v5 seeds"] == "2"
     assert by_method["TD3 PopSAN"]["Hopper-v5 paper (-v3)"] == "3599 (σ 68)"
-    assert by_method["TD3 deep actor"]["HalfCheetah-v5"] == ""  # a missing cell stays empty
-    assert by_method["TD3 PopSAN"]["HalfCheetah-v5"] == "1000.0 (σ 0.0)"
-    (tmp_path / "a" / "conversion_T5_hard.json").write_text(json.dumps({"timesteps": 5, "reset": "hard", "mean_return": 42.0}))
-    _, rows = table(find_runs(tmp_path))
-    conv = {r["method"]: r for r in rows}["TD3 DNN-SNN (5, H, GPU)"]
-    assert conv["Hopper-v5"] == "42.0 (σ 0.0)" and conv["Hopper-v5 paper (-v3)"] == "996 (σ 683)"
+    assert by_method["TD3 deep actor"]["HalfCheetah-v5 max of mean"] == ""  # a missing cell stays empty
+    assert by_method["TD3 PopSAN"]["HalfCheetah-v5 max of mean"] == "1000.0 (σ 0.0)"
     out = write_report(tmp_path, tmp_path / "report")
     assert (tmp_path / "report" / "table1.md").read_text().startswith("| method |")
     assert len(out["figures"]) == 2  # td3 on Hopper, td3 on HalfCheetah
+
+
+def test_report_rows_are_what_their_labels_say(tmp_path):
+    """Two algorithms, two variants, unequal seed progress, convert and Loihi results from each."""
+    # TD3 PopSAN: seed 10 has reached step 20 only; (a) and (b) use steps 10-20 alone
+    a = write_run(tmp_path, "td3/a", "td3", "popsan", "Hopper-v5", 0, [(10, 100.0), (20, 200.0), (30, 900.0)])
+    b = write_run(tmp_path, "td3/b", "td3", "popsan", "Hopper-v5", 10, [(10, 300.0), (20, 100.0)])
+    f = write_run(tmp_path, "td3/f", "td3", "popsan", "Hopper-v5", 0, [(10, 50.0)], fixed_encoder=True)
+    d = write_run(tmp_path, "ddpg/a", "ddpg", "popsan", "Hopper-v5", 0, [(10, 70.0)])
+    m1 = write_run(tmp_path, "td3/m1", "td3", "popmlp", "Hopper-v5", 0, [(10, 10.0)])
+    m2 = write_run(tmp_path, "td3/m2", "td3", "popmlp", "Hopper-v5", 10, [(10, 20.0)])
+    s = write_run(tmp_path, "sac/m", "ddpg", "popmlp", "Hopper-v5", 0, [(10, 30.0)])
+    loihi = lambda v, T=5: json.dumps({"policy": "best", "timesteps": T, "reset": "hard", "options": {}, "loihi": {"mean_return": v}})
+    conv = lambda v, T, r: json.dumps({"policy": "best", "timesteps": T, "reset": r, "mean_return": v})
+    (a / "loihi.json").write_text(loihi(150.0))
+    (b / "loihi.json").write_text(loihi(250.0))
+    (f / "loihi.json").write_text(loihi(40.0))
+    (d / "loihi.json").write_text(loihi(60.0))
+    (m1 / "conversion_T5_hard.json").write_text(conv(11.0, 5, "hard"))
+    (m2 / "conversion_T5_hard.json").write_text(conv(13.0, 5, "hard"))
+    (m1 / "conversion_T15_soft.json").write_text(conv(17.0, 15, "soft"))
+    (s / "conversion_T5_hard.json").write_text(conv(5.0, 5, "hard"))
+    (m1 / "conversion_T5_hard_final.json").write_text(json.dumps({"policy": "final", "timesteps": 5, "reset": "hard", "mean_return": 1.0}))
+    _, rows = table(find_runs(tmp_path))
+    by = {r["method"]: r for r in rows}
+    pop = by["TD3 PopSAN"]
+    # (a): means 200 (step 10), 150 (step 20); step 30 has one seed only and is left out
+    assert pop["Hopper-v5 max of mean"] == "200.0 (σ 100.0)" and pop["Hopper-v5 seeds"] == "2"
+    # (b): best up to step 20: 200 and 300 -> 250 (σ 50)
+    assert pop["Hopper-v5 mean of best"] == "250.0 (σ 50.0)"
+    assert by["TD3 PopSAN (5, H, Loihi)"]["Hopper-v5 max of mean"] == "200.0 (σ 50.0)"
+    assert by["TD3 PopSAN (5, H, Loihi)"]["Hopper-v5 seeds"] == "2"
+    assert by["TD3 PopSAN (5, H, Loihi)"]["Hopper-v5 paper (-v3)"] == "3289 (σ 292)"
+    assert by["TD3 PopSAN (5, H, Loihi; fixed encoder)"]["Hopper-v5 max of mean"] == "40.0 (σ 0.0)"
+    assert by["TD3 PopSAN (5, H, Loihi; fixed encoder)"]["Hopper-v5 paper (-v3)"] == ""  # not the paper's row
+    assert by["DDPG PopSAN (5, H, Loihi)"]["Hopper-v5 max of mean"] == "60.0 (σ 0.0)"
+    assert by["DDPG PopSAN (5, H, Loihi)"]["Hopper-v5 paper (-v3)"] == ""
+    assert by["TD3 DNN-SNN (5, H, GPU)"]["Hopper-v5 mean of best"] == "12.0 (σ 1.0)"
+    assert by["TD3 DNN-SNN (5, H, GPU)"]["Hopper-v5 paper (-v3)"] == "996 (σ 683)"
+    assert by["TD3 DNN-SNN (15, S, GPU)"]["Hopper-v5 max of mean"] == "17.0 (σ 0.0)"
+    assert by["TD3 DNN-SNN (15, S, GPU)"]["Hopper-v5 seeds"] == "1"
+    assert by["DDPG DNN-SNN (5, H, GPU)"]["Hopper-v5 max of mean"] == "5.0 (σ 0.0)"
+    assert by["TD3 DNN-SNN (5, H, GPU; final policy)"]["Hopper-v5 max of mean"] == "1.0 (σ 0.0)"
+    assert "TD3 PopSAN (fixed encoder)" in by and "DDPG PopSAN" in by
 
 
 def test_report_labels_every_non_default_hyperparameter(tmp_path):

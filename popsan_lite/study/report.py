@@ -3,11 +3,22 @@
 Reads every run folder under RUNS_DIR (``config.json`` + ``progress.csv``, any depth), groups them
 by (algorithm, variant, task) with seeds pooled, and writes
 
-* ``table1.csv`` and ``table1.md``: the paper's Table 1 statistic per group, the maximum over
-  evaluations of the across-seed average return, with the std across seeds at that evaluation,
-  and the paper's number in the adjacent column where the paper has one (gymnasium -v5 tasks vs
-  the paper's gym -v3: comparable in kind, not to the digit). Converted SNNs (``convert``) and
-  simulated-Loihi results (``loihi``) found in run folders add their rows.
+* ``table1.csv`` and ``table1.md``: the paper's Table 1 ("Max average rewards over 10 models")
+  per group, with two statistics, each named:
+
+  (a) ``max of mean``: the maximum over evaluation steps of the across-seed mean curve, with the
+      std across seeds at that step (the reading of the caption this package used first);
+  (b) ``mean of best``: the mean over seeds of each seed's best evaluation, with its std (what
+      the authors' deployment script computes: it picks each model's best epoch).
+
+  Both are taken only over the evaluation steps that every seed of the group has reached, so
+  seeds still training do not bias a cell, and the table prints how many seeds each cell
+  averages. Converted SNNs (``convert``) and simulated-Loihi results (``loihi``) kept in the run
+  folders add rows grouped exactly like the training rows (by the source run's algorithm and
+  variant) and labelled with their own T and reset; each seed contributes one result (its best
+  policy, converted or deployed), so (a) and (b) coincide there. The paper's number stands in the
+  adjacent column where the paper has one (gymnasium -v5 tasks vs the paper's gym -v3:
+  comparable in kind, not to the digit).
 * ``curves_<algo>_<task>.png``: Fig. 3/4/5-style curves, every variant of one algorithm on one
   task, the across-seed mean with half a std shaded, smoothed by a centred moving average.
 
@@ -45,24 +56,32 @@ NOT_A_VARIANT = {"algo", "actor", "env", "steps", "seed", "device", "threads", "
 SHORT = {"timesteps": "T", "fixed_encoder": "fixed encoder"}
 
 
-def variant(cfg: TrainConfig) -> str:
-    """A readable label of what distinguishes a run: its actor, plus every hyperparameter that
-    differs from the paper's default for its algorithm, actor and task (seed and schedule excluded).
-    RateSAN always shows its T (Fig. 4 compares T = 5, 15, 25)."""
-    names = {"popsan": "PopSAN", "mlp": "deep actor", "ratesan": "RateSAN", "popmlp": "DNN (PopSAN architecture)"}
-    default = make_config(cfg.algo, cfg.actor, cfg.env)
+NAMES = {"popsan": "PopSAN", "mlp": "deep actor", "ratesan": "RateSAN", "popmlp": "DNN (PopSAN architecture)"}
+
+
+def variant_extras(cfg: TrainConfig) -> list[str]:
+    """Every hyperparameter that differs from the paper's default for the run's algorithm, actor
+    and task (seed, budget and schedule excluded); RateSAN always shows its T (Fig. 4)."""
+    default = make_config(cfg.algo, cfg.actor, cfg.env).to_dict()
     extras = []
     for name, value in cfg.to_dict().items():
-        if name in NOT_A_VARIANT or value == default.to_dict()[name]:
+        if name in NOT_A_VARIANT or value == default[name]:
             if not (cfg.actor == "ratesan" and name == "timesteps"):
                 continue
         if name == "fixed_encoder":
-            extras.append("fixed encoder") if value else None
-        elif name in ("encoding",):
+            if value:
+                extras.append("fixed encoder")
+        elif name == "encoding":
             extras.append(f"{value} encoding")
         else:
             extras.append(f"{SHORT.get(name, name)}={value if not isinstance(value, list) else tuple(value)}")
-    return names[cfg.actor] + (f" ({', '.join(e for e in extras if e)})" if extras else "")
+    return extras
+
+
+def variant(cfg: TrainConfig) -> str:
+    """A readable label of what distinguishes a run: its actor, plus ``variant_extras``."""
+    extras = variant_extras(cfg)
+    return NAMES[cfg.actor] + (f" ({', '.join(extras)})" if extras else "")
 
 
 def find_runs(root) -> list[dict]:
@@ -78,25 +97,71 @@ def find_runs(root) -> list[dict]:
     return runs
 
 
+def statistics(curves: list[dict]) -> dict:
+    """Both Table 1 statistics of one group. ``curves``: per seed, {step: mean return}."""
+    n = len(curves)
+    common = sorted(set.intersection(*(set(c) for c in curves)))
+    if not common:  # different evaluation schedules: fall back to the steps most seeds reached
+        counts = defaultdict(int)
+        for c in curves:
+            for step in c:
+                counts[step] += 1
+        most = max(counts.values())
+        common = sorted(s for s, k in counts.items() if k == most)
+    last = common[-1]
+    mean = np.array([np.mean([c[s] for c in curves if s in c]) for s in common])
+    std = np.array([np.std([c[s] for c in curves if s in c]) for s in common])
+    i = int(np.argmax(mean))
+    best = np.array([max(v for s, v in c.items() if s <= last) for c in curves])
+    return {"max_of_mean": float(mean[i]), "max_of_mean_std": float(std[i]), "max_of_mean_step": int(common[i]),
+            "max_of_mean_seeds": sum(common[i] in c for c in curves),
+            "mean_of_best": float(best.mean()), "mean_of_best_std": float(best.std()), "mean_of_best_seeds": n,
+            "up_to_step": int(last)}
+
+
 def aggregate(runs) -> dict:
-    """(algo, variant, env) -> across-seed curve and the Table 1 statistic."""
+    """(algo, variant, env) -> across-seed curve (every step any seed reported) and both statistics."""
     groups = defaultdict(list)
     for r in runs:
         groups[(r["cfg"].algo, variant(r["cfg"]), r["cfg"].env)].append(r)
     out = {}
     for key, members in groups.items():
+        curves = [{int(row["step"]): row["mean_return"] for row in r["rows"]} for r in members]
         by_step = defaultdict(list)
-        for r in members:
-            for row in r["rows"]:
-                by_step[int(row["step"])].append(row["mean_return"])
+        for c in curves:
+            for step, ret in c.items():
+                by_step[step].append(ret)
         steps = np.array(sorted(by_step))
-        mean = np.array([np.mean(by_step[s]) for s in steps])
-        std = np.array([np.std(by_step[s]) for s in steps])
-        n = np.array([len(by_step[s]) for s in steps])
-        i = int(np.argmax(mean))
-        out[key] = {"steps": steps, "mean": mean, "std": std, "n": n, "seeds": sorted(r["cfg"].seed for r in members),
-                    "best_mean": float(mean[i]), "best_std": float(std[i]), "best_step": int(steps[i]), "best_n": int(n[i]),
-                    "dirs": [r["dir"] for r in members]}
+        out[key] = {"steps": steps, "mean": np.array([np.mean(by_step[s]) for s in steps]),
+                    "std": np.array([np.std(by_step[s]) for s in steps]),
+                    "n": np.array([len(by_step[s]) for s in steps]),
+                    "seeds": sorted(r["cfg"].seed for r in members), "dirs": [r["dir"] for r in members],
+                    **statistics(curves)}
+    return out
+
+
+def deployed_results(runs) -> dict:
+    """Converted-SNN and simulated-Loihi results kept in run folders, grouped like training rows:
+    (algo, label, paper row or None, env) -> one value per seed."""
+    out = defaultdict(list)
+    for r in runs:
+        cfg = r["cfg"]
+        extras = variant_extras(cfg)
+        for path in sorted(r["dir"].glob("conversion_T*.json")) + sorted(r["dir"].glob("loihi*.json")):
+            res = json.loads(path.read_text())
+            final = res.get("policy", "best") == "final"
+            if path.name.startswith("conversion"):
+                core = f"{res['timesteps']}, {res['reset'][0].upper()}, GPU"
+                name, value = "DNN-SNN", res["mean_return"]
+            else:
+                if res.get("options", {}) and not all(res["options"].values()):
+                    continue  # a partial chip model (some effect switched off) is not Table 1's row
+                core = f"{res.get('timesteps', cfg.timesteps)}, {res.get('reset', 'hard')[0].upper()}, Loihi"
+                name, value = "PopSAN", res["loihi"]["mean_return"]
+            tags = extras + (["final policy"] if final else [])
+            label = f"{name} ({core}{'; ' + ', '.join(tags) if tags else ''})"
+            paper = f"{name} ({core})" if cfg.algo == "td3" and not tags else None
+            out[(cfg.algo, label, paper, cfg.env)].append(value)
     return out
 
 
@@ -104,41 +169,49 @@ def _paper_row(algo: str, label: str) -> str | None:
     return "PopSAN (5, H, GPU)" if (algo == "td3" and label == "PopSAN") else None
 
 
+STATS = [("max of mean", "max_of_mean"), ("mean of best", "mean_of_best")]
+
+
 def table(runs) -> tuple[list[str], list[dict]]:
-    """Columns and rows of the Table-1-style table (one row per method, one column pair per task)."""
+    """Columns and rows of Table 1: one row per method; per task, both statistics, the number of
+    seeds each averages, and the paper's number."""
     agg = aggregate(runs)
-    envs = sorted({k[2] for k in agg})
+    deployed = deployed_results(runs)
+    envs = sorted({k[2] for k in agg} | {k[3] for k in deployed})
     rows = defaultdict(dict)
     for (algo, label, env), g in agg.items():
-        rows[(f"{algo.upper()} {label}", _paper_row(algo, label))][env] = (g["best_mean"], g["best_std"], len(g["seeds"]))
-    extra = defaultdict(lambda: defaultdict(list))  # converted and Loihi rows, pooled over seeds
-    for r in runs:
-        for p in r["dir"].glob("conversion_T*_*.json"):
-            c = json.loads(p.read_text())
-            extra[f"DNN-SNN ({c['timesteps']}, {c['reset'][0].upper()}, GPU)"][r["cfg"].env].append(c["mean_return"])
-        p = r["dir"] / "loihi.json"
-        if p.exists():
-            lo = json.loads(p.read_text())
-            extra["PopSAN (5, H, Loihi)"][r["cfg"].env].append(lo["loihi"]["mean_return"])
-    for name, per_env in extra.items():
-        for env, vals in per_env.items():
-            rows[(f"TD3 {name}", name)][env] = (float(np.mean(vals)), float(np.std(vals)), len(vals))
+        rows[(f"{algo.upper()} {label}", _paper_row(algo, label))][env] = (
+            (g["max_of_mean"], g["max_of_mean_std"], g["max_of_mean_seeds"]),
+            (g["mean_of_best"], g["mean_of_best_std"], g["mean_of_best_seeds"]))
+    for (algo, label, paper, env), vals in deployed.items():
+        cell = (float(np.mean(vals)), float(np.std(vals)), len(vals))
+        rows[(f"{algo.upper()} {label}", paper)][env] = (cell, cell)
     columns = ["method"]
     for env in envs:
-        columns += [env, f"{env} seeds", f"{env} paper (-v3)"]
+        columns += [f"{env} {name}" for name, _ in STATS] + [f"{env} seeds", f"{env} paper (-v3)"]
     out = []
     for (method, paper_key), cells in sorted(rows.items()):
         row = {"method": method}
         for env in envs:
             if env in cells:
-                m, s, n = cells[env]
-                row[env], row[f"{env} seeds"] = f"{m:.1f} (σ {s:.1f})", str(n)
+                (a, b) = cells[env]
+                row[f"{env} max of mean"] = f"{a[0]:.1f} (σ {a[1]:.1f})"
+                row[f"{env} mean of best"] = f"{b[0]:.1f} (σ {b[1]:.1f})"
+                row[f"{env} seeds"] = str(a[2]) if a[2] == b[2] else f"{a[2]} / {b[2]}"
             else:
-                row[env], row[f"{env} seeds"] = "", ""
+                row.update({f"{env} {name}": "" for name, _ in STATS}, **{f"{env} seeds": ""})
             paper = PAPER_TABLE1.get(paper_key, {}).get(env.split("-")[0]) if paper_key else None
             row[f"{env} paper (-v3)"] = f"{paper[0]} (σ {paper[1]})" if paper else ""
         out.append(row)
     return columns, out
+
+
+NOTE = ("\n\n(a) *max of mean*: the maximum over evaluation steps of the across-seed average return, with the std "
+        "across seeds at that step. (b) *mean of best*: the mean over seeds of each seed's best evaluation (what the "
+        "authors' deployment script computes), with its std. Both are taken over the evaluation steps that every seed "
+        "of the group has reached; *seeds* is the number of seeds a cell averages. DNN-SNN and Loihi rows: each seed's "
+        "best policy converted or deployed once, so (a) = (b). gymnasium -v5 tasks here; the paper's numbers are "
+        "gym -v3.\n")
 
 
 def smooth(y: np.ndarray, window: int = 3) -> np.ndarray:
@@ -165,9 +238,7 @@ def write_report(root, out, window: int = 3) -> dict:
     atomic_write_bytes(out / "table1.csv", buf.getvalue().encode())
     md = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     md += ["| " + " | ".join(r[c] for c in columns) + " |" for r in rows]
-    note = ("\n\nMax over evaluations of the across-seed average return (σ: std across seeds at that evaluation). "
-            "gymnasium -v5 tasks here; the paper's numbers are gym -v3.\n")
-    atomic_write_bytes(out / "table1.md", ("\n".join(md) + note).encode())
+    atomic_write_bytes(out / "table1.md", ("\n".join(md) + NOTE).encode())
     agg = aggregate(runs)
     figures = []
     for algo, env in sorted({(k[0], k[2]) for k in agg}):
