@@ -14,6 +14,7 @@ import json
 import shlex
 import sys
 import typing
+from pathlib import Path
 
 from .rl.config import ACTORS, ALGOS, FIELDS, TrainConfig, UsageError, flag, make_config
 from .rl.policy import POLICIES
@@ -133,6 +134,25 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     p.add_argument("out")
     add_policy_option(p)
 
+    p = sub.add_parser("sweep", help="run a grid of training runs (a shipped spec or a TOML file) and report it")
+    p.add_argument("spec", nargs="?", help="a shipped spec name (see --list) or the path of a TOML spec")
+    p.add_argument("--out", help="the sweep folder: one run folder per grid point, logs/, report/")
+    p.add_argument("--list", action="store_true", help="list the shipped specs")
+    p.add_argument("--dry-run", action="store_true", help="list every run, its folder and state, and the cost left")
+    p.add_argument("--backend", choices=("local", "ray", "slurm"), default="local",
+                   help="local: a process pool here (default); ray: Ray tasks; slurm: a submitit job array")
+    p.add_argument("--workers", type=int, default=2, help="local: parallel runs; ray without --address: local CPUs (default: 2)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads of every run (default: 1)")
+    p.add_argument("--device", default=None, help="torch device of every run (default: each run's own, cpu)")
+    p.add_argument("--cpus-per-run", type=float, default=1, help="ray / slurm: CPUs per run (default: 1)")
+    p.add_argument("--gpus-per-run", type=float, default=0, help="ray: fractional GPUs per run; slurm: GPUs per job (default: 0)")
+    p.add_argument("--address", default=None, help="ray: the cluster to join (default: RAY_ADDRESS, else a local cluster)")
+    p.add_argument("--partition", default=None, help="slurm: the partition")
+    p.add_argument("--time-min", type=int, default=240, help="slurm: time limit per job in minutes; jobs requeue and resume (default: 240)")
+    p.add_argument("--parallelism", type=int, default=64, help="slurm: slurm_array_parallelism (default: 64)")
+    p.add_argument("--slurm-local", action="store_true", help="slurm: run the job array with submitit's local executor (testing)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
     p = sub.add_parser("bench", help="benchmarks (print JSON): learn, speed")
     p.add_argument("which", choices=("learn", "speed"))
     p.add_argument("--out", default="runs/bench")
@@ -174,6 +194,22 @@ def main(argv=None) -> int:
         elif args.command == "report":
             from .study.report import write_report
             print(json.dumps(write_report(args.runs_dir, args.out, args.smooth), indent=2))
+        elif args.command == "sweep":
+            from .study import sweep
+            if args.list:
+                for name, text in sweep.list_specs().items():
+                    print(f"{name:20s} {text}")
+                return 0
+            if not args.spec or not args.out:
+                raise UsageError("sweep needs a SPEC and --out DIR (or --list to see the shipped specs)")
+            if args.dry_run:
+                print(sweep.format_dry_run(sweep.dry_run(sweep.load_spec(args.spec), Path(args.out))))
+                return 0
+            summary = sweep.sweep(args.spec, args.out, args.backend, args.workers, args.threads, not args.quiet,
+                                  args.cpus_per_run, args.gpus_per_run, args.address, args.partition, args.time_min,
+                                  args.parallelism, args.slurm_local, args.device)
+            print(sweep.format_summary(summary))
+            return 1 if summary["failed"] else 0
         elif args.command == "bench":
             from .study import bench
             result = bench.learn(args.out, quick=args.quick, only=args.only, threads=args.threads) \

@@ -16,7 +16,7 @@ from ..snn.networks import ObsNormalizer
 from .algorithms import LOOPS, build_agent
 from .config import TrainConfig, UsageError, resume_config
 from .envs import env_spec, make_env
-from .runs import CHECKPOINT, Run, RunFolder, git_commit, load_checkpoint
+from .runs import CHECKPOINT, PROGRESS, Run, RunFolder, git_commit, load_checkpoint, write_progress
 
 
 def resolve_device(name: str) -> torch.device:
@@ -80,6 +80,8 @@ def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = T
         folder.write_config(cfg)
         run = Run(folder, cfg, spec, agent, normalizer, eval_env, ckpt,
                   tensorboard=tensorboard_writer(folder) if tensorboard else None)
+        if ckpt is not None:  # a kill between the checkpoint and progress.csv: bring it level
+            write_progress(folder / PROGRESS, run.rows)
         try:
             if run.step < cfg.steps:
                 with tqdm(total=cfg.steps, initial=run.step, disable=not progress, unit="step", mininterval=0.5,

@@ -98,7 +98,7 @@ def speed(quick: bool = False, threads_list=(1, 2)) -> dict:
         batch = {"obs": torch.randn(100, 17), "act": torch.rand(100, 6) * 2 - 1, "rew": torch.randn(100),
                  "next_obs": torch.randn(100, 17), "done": torch.zeros(100)}
         for actor, backward in (("popsan", "manual"), ("popsan", "autograd"), ("mlp", "manual")):
-            cfg = make_config("td3", actor, "HalfCheetah-v5", backward=backward)
+            cfg = make_config("td3", actor, "HalfCheetah-v5", **({"backward": backward} if actor == "popsan" else {}))
             agent = TD3(cfg, spec)
             rate = calls_per_second(lambda: agent.update(batch), seconds)
             name = "popsan" if backward == "manual" else "popsan_reference"

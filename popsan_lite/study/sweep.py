@@ -1,0 +1,437 @@
+"""Sweeps: the paper's grids as one command, ``python -m popsan_lite sweep SPEC --out DIR``.
+
+A spec (TOML, read with the standard library's ``tomllib``; the shipped ones are in
+``study/specs/``, ``sweep --list`` shows them) has
+
+* ``[shared]``: ``train`` options for every run (``steps = 100_000``, ``algo = "td3"``, ...);
+* ``[grid]``: axes crossed with every row (``env = [...]``, ``seed = [0, 10, 20]``, any option);
+* ``[[row]]``: named rows (``name = "TD3 RateSAN"``) with their own options; a list value is one
+  more axis of that row (``timesteps = [5, 15, 25]``); and post-steps per row:
+  ``convert = {timesteps = [5], reset = ["hard", "soft"], episodes = 10}`` and
+  ``loihi = {episodes = 10}``;
+* ``[report]``: ``report`` runs over the sweep folder at the end (``smooth = 3``).
+
+Every grid point is one run folder whose name is made from the point itself
+(``<row>/<env>/<axis>=<value>.../seed<seed>``), so the same spec always maps to the same
+folders, and resuming is running the same command again: finished runs are skipped, partial
+ones continue with ``--resume``, post-steps whose result files exist are skipped. A run folder
+is trained by one process at a time (its lock, ``rl/runs.py``), so two sweeps over the same
+folder cannot corrupt a run.
+
+Backends (no scheduler of this package's own beyond a local process pool):
+
+* ``local``: ``--workers`` subprocesses of ``python -m popsan_lite train`` at ``--threads`` each;
+* ``ray``: one Ray task per run (``--cpus-per-run``, fractional ``--gpus-per-run``), on the cluster
+  at ``--address`` / ``RAY_ADDRESS`` or on a local one; a task lost with its node is retried and
+  resumes from its checkpoint. The sweep folder must be on storage every node sees;
+* ``slurm``: one submitit job array (``AutoExecutor``, ``slurm_array_parallelism``); a job that
+  hits its time limit or is preempted requeues itself and resumes (submitit's checkpointing).
+  ``--slurm-local`` runs the same job functions as local processes (submitit's local executor).
+
+Every backend runs the same task function (``run_task``): the same grid point and seed give the
+same ``progress.csv`` whichever backend ran it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+from ..rl.config import FIELDS, TrainConfig, UsageError, make_config
+from ..rl.runs import CHECKPOINT, RunFolder, read_progress
+
+SPECS = Path(__file__).resolve().parent / "specs"
+PROG = [sys.executable, "-m", "popsan_lite"]
+# Environment steps per second of one training process at 1 torch thread on this project's 2-core
+# machine (``bench speed``'s training loop on HalfCheetah-v5 sizes: PopSAN-TD3 130, deep TD3 253;
+# RateSAN and probabilistic encoding have no NumPy acting path; SAC does two actor passes, PPO
+# counts environment steps of its 10 environments). For --dry-run's estimate only.
+STEPS_PER_SECOND = {("off", "popsan"): 125.0, ("off", "mlp"): 250.0, ("off", "ratesan"): 60.0, ("off", "popmlp"): 220.0,
+                    ("ppo", "popsan"): 300.0, ("ppo", "mlp"): 900.0, ("ppo", "ratesan"): 200.0, ("ppo", "popmlp"): 800.0}
+PROBABILISTIC_SLOWDOWN = 1.6  # probabilistic encoding acts through torch, not the NumPy path
+SAC_SLOWDOWN = 1.4
+# seconds per post-step on this machine: a conversion grid search evaluates 12 x episodes
+# episodes of 1000 steps at about 2,500 inferences per second; Loihi two passes at about 400.
+POST_SECONDS_PER_EPISODE = {"convert": 12 * 1000 / 2500, "loihi": 1000 / 2500 + 1000 / 400}
+
+
+@dataclasses.dataclass
+class Task:
+    """One grid point: a run folder, its train options and its post-steps."""
+
+    name: str  # the folder, relative to the sweep folder
+    row: str
+    options: dict
+    convert: list  # [(timesteps, reset, episodes)]
+    loihi: int | None  # episodes, or None
+
+    def config(self) -> TrainConfig:
+        opts = dict(self.options)
+        if "hidden" in opts:
+            opts["hidden"] = tuple(opts["hidden"])
+        return make_config(opts.pop("algo", "td3"), opts.pop("actor", "popsan"), opts.pop("env", "Pendulum-v1"), **opts)
+
+    def train_args(self) -> list[str]:
+        args = []
+        for name, value in self.options.items():
+            flag = "--" + name.replace("_", "-")
+            if isinstance(value, bool):
+                args.append(flag if value else "--no-" + name.replace("_", "-"))
+            elif isinstance(value, (list, tuple)):
+                args += [flag, *map(str, value)]
+            else:
+                args += [flag, str(value)]
+        return args
+
+
+# -- specs ----------------------------------------------------------------------------------------
+def list_specs() -> dict:
+    """name -> first line of its description, for every shipped spec."""
+    out = {}
+    for path in sorted(SPECS.glob("*.toml")):
+        spec = tomllib.loads(path.read_text())
+        out[path.stem] = spec.get("sweep", {}).get("description", "").strip().splitlines()[0]
+    return out
+
+
+def load_spec(name_or_path) -> dict:
+    """A spec by shipped name (``table1_td3``) or by path."""
+    path = Path(name_or_path)
+    if not path.exists():
+        shipped = SPECS / f"{name_or_path}.toml"
+        if not shipped.exists():
+            raise UsageError(f"no sweep spec {name_or_path!r}: give a TOML file or one of {', '.join(list_specs())}")
+        path = shipped
+    try:
+        spec = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise UsageError(f"{path} is not valid TOML ({exc}); see popsan_lite/study/specs/ for examples") from None
+    spec.setdefault("sweep", {}).setdefault("name", path.stem)
+    if not spec.get("row"):
+        raise UsageError(f"{path} has no [[row]]: a sweep needs at least one named row of runs")
+    return spec
+
+
+def slug(text: str) -> str:
+    return re.sub(r"[^a-z0-9=.]+", "-", str(text).lower()).strip("-")
+
+
+def value_text(value) -> str:
+    return "x".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+
+
+def expand(spec: dict) -> list[Task]:
+    """Every grid point of ``spec`` as a Task, in a stable order; checks every option by building
+    its config (an unknown or unused option is refused here, before anything runs)."""
+    shared, grid = dict(spec.get("shared", {})), dict(spec.get("grid", {}))
+    tasks, names = [], set()
+    for row in spec["row"]:
+        row = dict(row)
+        if "name" not in row:
+            raise UsageError("every [[row]] needs a name, e.g. name = \"TD3 PopSAN\"")
+        row_name = row.pop("name")
+        conv = row.pop("convert", None)
+        loihi = row.pop("loihi", None)
+        axes = {**{k: v for k, v in grid.items()}, **{k: v for k, v in row.items() if isinstance(v, list) and k != "hidden"}}
+        fixed = {**shared, **{k: v for k, v in row.items() if not (isinstance(v, list) and k != "hidden")}}
+        for k in list(axes) + list(fixed):
+            if k not in FIELDS or not FIELDS[k].metadata["cli"]:
+                raise UsageError(f"{k!r} in row {row_name!r} is not a train option (see python -m popsan_lite train --help)")
+        keys = sorted(axes)
+        for values in itertools.product(*(axes[k] for k in keys)):
+            point = dict(zip(keys, values))
+            options = {**fixed, **point}
+            parts = [slug(row_name), slug(options.get("env", "Pendulum-v1"))]
+            parts += [f"{k}={slug(value_text(point[k]))}" for k in keys if k not in ("env", "seed")]
+            parts.append(f"seed{options.get('seed', 0)}")
+            name = "/".join(parts)
+            if name in names:
+                raise UsageError(f"two grid points map to the run folder {name}; give the rows different names")
+            names.add(name)
+            converts = []
+            if conv:
+                for T in conv.get("timesteps", [5]):
+                    for reset in conv.get("reset", ["hard"]):
+                        converts.append((int(T), reset, int(conv.get("episodes", 10))))
+            task = Task(name, row_name, options, converts, int(loihi.get("episodes", 10)) if loihi else None)
+            task.config()  # validates every option now, with its one-sentence error
+            tasks.append(task)
+    return tasks
+
+
+# -- state and cost --------------------------------------------------------------------------------
+def steps_done(folder: Path) -> int:
+    try:
+        rows = read_progress(folder / "progress.csv")
+    except (OSError, ValueError):
+        return 0
+    return int(rows[-1]["step"]) if rows else 0
+
+
+def post_outputs(task: Task) -> list[str]:
+    out = [f"conversion_T{T}_{reset}.json" for T, reset, _ in task.convert]
+    return out + (["loihi.json"] if task.loihi else [])
+
+
+def state(root: Path, task: Task) -> str:
+    """done (trained and every post-step written), trained (post-steps missing), partial, or new."""
+    folder = root / task.name
+    if not (folder / CHECKPOINT).exists():
+        return "new"
+    if steps_done(folder) < task.config().steps:
+        return "partial"
+    return "done" if all((folder / f).exists() for f in post_outputs(task)) else "trained"
+
+
+def estimate_seconds(task: Task) -> float:
+    """CPU seconds still to spend on ``task`` from scratch (training at the measured speeds, then
+    its post-steps)."""
+    cfg = task.config()
+    rate = STEPS_PER_SECOND[("ppo" if cfg.algo == "ppo" else "off", cfg.actor)]
+    if cfg.actor == "popsan" and cfg.encoding == "probabilistic":
+        rate /= PROBABILISTIC_SLOWDOWN
+    if cfg.algo == "sac":
+        rate /= SAC_SLOWDOWN
+    post = sum(POST_SECONDS_PER_EPISODE["convert"] * eps for _, _, eps in task.convert)
+    post += POST_SECONDS_PER_EPISODE["loihi"] * task.loihi if task.loihi else 0.0
+    return cfg.steps / rate + post
+
+
+# -- the task every backend runs ---------------------------------------------------------------------
+def task_commands(root: Path, task: Task, threads: int, device: str | None = None) -> list[list[str]]:
+    """The commands still needed for ``task``: train (new, or --resume), then missing post-steps."""
+    folder = root / task.name
+    cmds = []
+    execution = ["--threads", str(threads)] + (["--device", device] if device else [])
+    if not (folder / CHECKPOINT).exists():
+        cmds.append([*PROG, "train", "--out", str(folder), "--quiet", *task.train_args(), *execution])
+    elif steps_done(folder) < task.config().steps:
+        cmds.append([*PROG, "train", "--out", str(folder), "--resume", "--quiet", "--steps",
+                     str(task.config().steps), *execution])
+    for T, reset, eps in task.convert:
+        if not (folder / f"conversion_T{T}_{reset}.json").exists():
+            cmds.append([*PROG, "convert", str(folder), "--timesteps", str(T), "--reset", reset, "--episodes", str(eps)])
+    if task.loihi and not (folder / "loihi.json").exists():
+        cmds.append([*PROG, "loihi", str(folder), "--episodes", str(task.loihi)])
+    return cmds
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: be killed when the sweep process dies (Linux), so that killing a
+    sweep never leaves an orphaned trainer holding a run folder's lock."""
+    try:
+        import ctypes
+        import signal
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def run_task(root: str, task: Task, threads: int = 1, device: str | None = None) -> dict:
+    """Run what ``task`` still needs, each command a subprocess whose output goes to
+    ``<sweep>/logs/<run>.log``. Returns {name, ok, best_return, log, failed_command}."""
+    root = Path(root)
+    log = root / "logs" / (task.name.replace("/", "__") + ".log")
+    log.parent.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+    for cmd in task_commands(root, task, threads, device):
+        with open(log, "a") as f:
+            f.write(f"$ {shlex.join(['python', *cmd[1:]])}\n")
+            f.flush()
+            code = subprocess.call(cmd, stdout=subprocess.DEVNULL, stderr=f, env=env,
+                                   preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+        if code != 0:
+            return {"name": task.name, "ok": False, "log": str(log), "failed_command": shlex.join(["python", *cmd[1:]])}
+    rows = read_progress(root / task.name / "progress.csv")
+    return {"name": task.name, "ok": True, "best_return": max(r["mean_return"] for r in rows), "log": str(log)}
+
+
+# -- backends ----------------------------------------------------------------------------------------
+def run_local(root, tasks, workers, threads, on_done, device=None):
+    from concurrent.futures import ThreadPoolExecutor, as_completed
+
+    with ThreadPoolExecutor(max_workers=workers) as pool:  # each thread waits on one subprocess
+        futures = [pool.submit(run_task, str(root), t, threads, device) for t in tasks]
+        for fut in as_completed(futures):
+            on_done(fut.result())
+
+
+def run_ray(root, tasks, cpus_per_run, gpus_per_run, on_done, address=None, num_cpus=None, threads=1, device=None):
+    try:
+        import ray
+    except ImportError:
+        raise UsageError('--backend ray needs Ray, which is not installed; install it with pip install "popsan_lite[ray]"') from None
+    address = address or os.environ.get("RAY_ADDRESS")
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+    remote = ray.remote(num_cpus=cpus_per_run, num_gpus=gpus_per_run, max_retries=3, retry_exceptions=False)(run_task)
+    refs = {remote.remote(str(root), t, threads, device): t for t in tasks}
+    pending = list(refs)
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1)
+        for ref in ready:
+            try:
+                on_done(ray.get(ref))
+            except Exception as exc:  # a task that failed even after its retries
+                t = refs[ref]
+                on_done({"name": t.name, "ok": False, "log": str(Path(root) / "logs"), "failed_command": f"(ray: {exc})"})
+
+
+class SlurmJob:
+    """submitit job: ``run_task``, requeued on timeout or preemption (it resumes from disk)."""
+
+    def __init__(self, root, threads, device=None):
+        self.root, self.threads, self.device = str(root), threads, device
+
+    def __call__(self, task: Task) -> dict:
+        return run_task(self.root, task, self.threads, self.device)
+
+    def checkpoint(self, task: Task):
+        import submitit
+        return submitit.helpers.DelayedSubmission(SlurmJob(self.root, self.threads, self.device), task)
+
+
+def run_slurm(root, tasks, on_done, partition=None, time_min=240, cpus_per_run=1, gpus_per_run=0,
+              parallelism=64, local=False, threads=1, device=None):
+    try:
+        import submitit
+    except ImportError:
+        raise UsageError('--backend slurm needs submitit, which is not installed; install it with '
+                         'pip install "popsan_lite[slurm]"') from None
+    executor = submitit.AutoExecutor(folder=str(Path(root) / "submitit" / "%j"), cluster="local" if local else None)
+    params = {"timeout_min": time_min, "cpus_per_task": cpus_per_run, "slurm_array_parallelism": parallelism}
+    if not local:
+        params.update(slurm_partition=partition, gpus_per_node=gpus_per_run) if partition else params.update(gpus_per_node=gpus_per_run)
+    executor.update_parameters(**{k: v for k, v in params.items() if v is not None})
+    jobs = executor.map_array(SlurmJob(root, threads, device), tasks)
+    for job, t in zip(jobs, tasks):
+        try:
+            on_done(job.result())
+        except Exception as exc:
+            on_done({"name": t.name, "ok": False, "log": str(job.paths.stderr), "failed_command": f"(slurm job {job.job_id}: {exc})"})
+
+
+# -- the command ---------------------------------------------------------------------------------------
+def dry_run(spec: dict, root: Path) -> dict:
+    tasks = expand(spec)
+    rows, total_steps, seconds = [], 0, 0.0
+    for t in tasks:
+        st = state(root, t)
+        cfg = t.config()
+        left = 0.0 if st == "done" else estimate_seconds(t) * (1 - steps_done(root / t.name) / cfg.steps)
+        rows.append({"run": t.name, "state": st, "steps": cfg.steps, "cpu_hours_left": round(left / 3600, 2)})
+        total_steps += cfg.steps
+        seconds += left
+    counts = {s: sum(r["state"] == s for r in rows) for s in ("done", "trained", "partial", "new")}
+    return {"sweep": spec["sweep"]["name"], "out": str(root), "runs": len(rows), "states": counts,
+            "environment_steps": total_steps, "cpu_hours_left_estimate": round(seconds / 3600, 1),
+            "estimate_basis": "measured 1-thread training speeds on a 2-core machine (study/sweep.STEPS_PER_SECOND)",
+            "list": rows}
+
+
+def sweep(spec_name, out, backend: str = "local", workers: int = 2, threads: int = 1, progress: bool = True,
+          cpus_per_run: float = 1, gpus_per_run: float = 0, address=None, partition=None, time_min: int = 240,
+          parallelism: int = 64, slurm_local: bool = False, device: str | None = None, report: bool = True) -> dict:
+    """Run every grid point of the spec not yet done, then ``report`` over the folder. Returns a
+    summary with every failed run's log tail and the command that reruns it alone."""
+    from tqdm.auto import tqdm
+
+    from .report import write_report
+
+    spec = load_spec(spec_name)
+    root = Path(out)
+    RunFolder(root).create()
+    (root / "spec.toml").write_bytes(Path(spec_name if Path(spec_name).exists() else SPECS / f"{spec_name}.toml").read_bytes())
+    tasks = expand(spec)
+    todo = [t for t in tasks if state(root, t) != "done"]
+    total = sum(t.config().steps for t in tasks)
+    results, started = [], time.perf_counter()
+    bar = tqdm(total=total, disable=not progress, unit="step", desc=f"sweep {spec['sweep']['name']}", smoothing=0.05)
+    done_runs = len(tasks) - len(todo)
+
+    def refresh():
+        bar.n = sum(min(steps_done(root / t.name), t.config().steps) for t in tasks)
+        bar.set_postfix(runs=f"{done_runs}/{len(tasks)}")
+        bar.refresh()
+
+    def on_done(res):
+        nonlocal done_runs
+        results.append(res)
+        done_runs += res["ok"]
+        refresh()
+        line = (f"done   {res['name']}: best return {res['best_return']:.1f}" if res["ok"]
+                else f"FAILED {res['name']} (log: {res['log']})")
+        (tqdm.write if progress else print)(line, file=sys.stderr)
+
+    import threading
+    stop = threading.Event()
+
+    def poll():
+        while not stop.wait(2.0):
+            refresh()
+    poller = threading.Thread(target=poll, daemon=True)
+    refresh()
+    poller.start()
+    try:
+        if backend == "local":
+            run_local(root, todo, workers, threads, on_done, device)
+        elif backend == "ray":
+            run_ray(root, todo, cpus_per_run, gpus_per_run, on_done, address=address, num_cpus=workers,
+                    threads=threads, device=device)
+        elif backend == "slurm":
+            run_slurm(root, todo, on_done, partition, time_min, int(cpus_per_run), gpus_per_run, parallelism,
+                      slurm_local, threads, device)
+        else:
+            raise UsageError(f"--backend must be local, ray or slurm, got {backend!r}")
+    finally:
+        stop.set()
+        refresh()
+        bar.close()
+    failed = [r for r in results if not r["ok"]]
+    for r in failed:
+        try:
+            tail = Path(r["log"]).read_text().splitlines()[-5:] if Path(r["log"]).is_file() else []
+        except OSError:
+            tail = []
+        r["last_lines"] = tail
+    summary = {"sweep": spec["sweep"]["name"], "out": str(root), "backend": backend, "runs": len(tasks),
+               "ran_now": len(todo), "failed": failed, "wall_seconds": round(time.perf_counter() - started, 1)}
+    if report and not failed:
+        summary["report"] = write_report(root, root / "report", spec.get("report", {}).get("smooth", 3))
+    return summary
+
+
+def format_summary(summary: dict) -> str:
+    lines = [f"sweep {summary['sweep']}: {summary['runs']} runs, {summary['ran_now']} run now on {summary['backend']}, "
+             f"{len(summary['failed'])} failed, {summary['wall_seconds']} s"]
+    for r in summary["failed"]:
+        lines.append(f"FAILED {r['name']}:")
+        lines += [f"    {line}" for line in r.get("last_lines", [])]
+        lines.append(f"  rerun it alone: {r['failed_command']}")
+    if "report" in summary:
+        lines.append(f"report: {summary['report']['table_md']}")
+    return "\n".join(lines)
+
+
+def format_dry_run(d: dict) -> str:
+    lines = [f"{'state':8s} {'steps':>10s} {'CPU-h left':>10s}  run folder (under {d['out']})"]
+    lines += [f"{r['state']:8s} {r['steps']:10,d} {r['cpu_hours_left']:10.2f}  {r['run']}" for r in d["list"]]
+    lines.append(f"{d['runs']} runs ({', '.join(f'{k} {v}' for k, v in d['states'].items())}); "
+                 f"{d['environment_steps']:,} environment steps; about {d['cpu_hours_left_estimate']} CPU-hours left "
+                 f"({d['estimate_basis']})")
+    return "\n".join(lines)
+
+
+def describe(spec_name) -> str:
+    return json.dumps(load_spec(spec_name), indent=2)

@@ -1,0 +1,145 @@
+"""Sweeps: specs expand to deterministic run folders, --dry-run prices the grid, the smoke spec runs
+on every backend (local pool; Ray on a local 2-CPU cluster; SLURM through submitit's local
+executor) with identical progress.csv, a killed sweep continues exactly, and a failing run is
+reported with its log and the command to rerun it alone."""
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from popsan_lite.cli import main
+from popsan_lite.rl.config import UsageError
+from popsan_lite.study import sweep
+
+SMOKE_RUNS = ["td3-deep-actor/pendulum-v1/seed0", "td3-deep-actor/pendulum-v1/seed1", "td3-dnn-snn/pendulum-v1/seed0",
+              "td3-dnn-snn/pendulum-v1/seed1", "td3-popsan/pendulum-v1/seed0", "td3-popsan/pendulum-v1/seed1"]
+
+
+def progress(root, name):
+    with open(Path(root) / name / "progress.csv") as f:
+        return [r[:4] for r in csv.reader(f)]  # every column but the wall time
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The smoke spec, swept once without interruption on the local backend."""
+    root = tmp_path_factory.mktemp("reference")
+    summary = sweep.sweep("smoke", root, workers=2, progress=False)
+    assert summary["failed"] == [] and summary["ran_now"] == 6
+    return root
+
+
+def test_specs_expand_to_deterministic_folders():
+    tasks = sweep.expand(sweep.load_spec("smoke"))
+    assert sorted(t.name for t in tasks) == SMOKE_RUNS
+    assert [t.name for t in tasks] == [t.name for t in sweep.expand(sweep.load_spec("smoke"))]
+    dnn = [t for t in tasks if t.row == "TD3 DNN-SNN"][0]
+    assert dnn.convert == [(5, "hard", 1)] and dnn.options["actor"] == "popmlp" and dnn.loihi is None
+    table = sweep.expand(sweep.load_spec("table1_td3"))
+    assert len(table) == 4 * 10 * (1 + 1 + 3 + 1)  # tasks x seeds x (PopSAN, deep, RateSAN T=5/15/25, DNN)
+    assert "td3-ratesan/hopper-v5/timesteps=15/seed30" in {t.name for t in table}
+    assert set(sweep.list_specs()) >= {"smoke", "table1_td3", "table1_reduced", "fig3_algorithms", "fig5_populations"}
+
+
+def test_spec_mistakes_are_one_sentence(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[row]]\nname = "x"\nactor = "mlp"\nlearning_rate = 1\n')
+    with pytest.raises(UsageError, match="'learning_rate' in row 'x' is not a train option"):
+        sweep.expand(sweep.load_spec(bad))
+    bad.write_text('[[row]]\nname = "x"\nalgo = "ppo"\nstart_steps = 5\n')
+    with pytest.raises(UsageError, match="--start-steps is not used by ppo"):
+        sweep.expand(sweep.load_spec(bad))
+    with pytest.raises(UsageError, match="no sweep spec 'nosuch'"):
+        sweep.load_spec("nosuch")
+
+
+def test_dry_run_prices_the_paper_grid(tmp_path, capsys):
+    assert main(["sweep", "table1_td3", "--out", str(tmp_path / "t1"), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "240 runs (done 0, trained 0, partial 0, new 240); 240,000,000 environment steps" in out
+    assert "td3-popsan/halfcheetah-v5/seed90" in out
+    hours = float(out.rsplit("about ", 1)[1].split(" CPU-hours")[0])
+    assert 500 < hours < 5000  # about 85 CPU-hours per row of Table 1 at ~125 steps/s
+    assert main(["sweep", "--list"]) == 0 and "table1_td3" in capsys.readouterr().out
+
+
+def test_local_sweep_writes_runs_posts_and_report_and_reruns_as_a_no_op(reference):
+    for name in SMOKE_RUNS:
+        assert [int(r[0]) for r in progress(reference, name)[1:]] == [150, 300]
+    assert (reference / "td3-popsan/pendulum-v1/seed0/loihi.json").exists()
+    assert (reference / "td3-dnn-snn/pendulum-v1/seed1/conversion_T5_hard.json").exists()
+    md = (reference / "report" / "table1.md").read_text()
+    assert "TD3 PopSAN (5, H, Loihi; hidden=(16, 16))" in md and "TD3 DNN-SNN (5, H, GPU; hidden=(16, 16))" in md
+    assert all(sweep.state(reference, t) == "done" for t in sweep.expand(sweep.load_spec("smoke")))
+    again = sweep.sweep("smoke", reference, progress=False)
+    assert again["ran_now"] == 0 and again["failed"] == []
+
+
+def test_a_killed_sweep_continues_exactly(reference, tmp_path):
+    root = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "popsan_lite", "sweep", "smoke", "--out", str(root), "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 300
+    while time.time() < deadline:  # until some run has its first evaluation and none is finished
+        done = [n for n in SMOKE_RUNS if (root / n / "progress.csv").exists()]
+        if done:
+            break
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)  # the sweep and every trainer it started, at once
+    proc.wait()
+    assert done, "the sweep never started a run"
+    finished = sum(sweep.state(root, t) == "done" for t in sweep.expand(sweep.load_spec("smoke")))
+    assert finished < 6
+    summary = sweep.sweep("smoke", root, progress=False)
+    assert summary["failed"] == [] and summary["ran_now"] == 6 - finished
+    for name in SMOKE_RUNS:
+        assert progress(root, name) == progress(reference, name), name
+
+
+def test_a_failing_run_does_not_stop_the_others(tmp_path, capsys):
+    spec = tmp_path / "mixed.toml"
+    spec.write_text('[shared]\nsteps = 150\neval_every = 150\neval_episodes = 1\nstart_steps = 50\nupdate_after = 50\n'
+                    'hidden = [8, 8]\n[[row]]\nname = "good"\nactor = "mlp"\n'
+                    '[[row]]\nname = "bad"\nactor = "mlp"\nenv = "NoSuchTask-v0"\n')
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "s"), "--quiet"]) == 1
+    out = capsys.readouterr().out
+    assert "1 failed" in out and "FAILED bad/nosuchtask-v0/seed0" in out
+    assert "unknown environment id 'NoSuchTask-v0'" in out  # the last lines of its log
+    assert "rerun it alone: python -m popsan_lite train --out" in out
+    assert (tmp_path / "s" / "good/pendulum-v1/seed0/progress.csv").exists()
+
+
+def test_ray_backend_matches_local(reference, tmp_path):
+    pytest.importorskip("ray")
+    import ray
+    root = tmp_path / "ray"
+    try:
+        summary = sweep.sweep("smoke", root, backend="ray", workers=2, cpus_per_run=1, progress=False)
+    finally:
+        ray.shutdown()
+    assert summary["failed"] == []
+    for name in SMOKE_RUNS:
+        assert progress(root, name) == progress(reference, name), name
+
+
+def test_slurm_backend_through_submitits_local_executor_matches_local(reference, tmp_path):
+    pytest.importorskip("submitit")
+    root = tmp_path / "slurm"
+    summary = sweep.sweep("smoke", root, backend="slurm", slurm_local=True, cpus_per_run=1, progress=False)
+    assert summary["failed"] == []
+    for name in SMOKE_RUNS:
+        assert progress(root, name) == progress(reference, name), name
+    assert list((root / "submitit").iterdir())  # the job array's own logs
+
+
+def test_slurm_job_requeues_itself_and_resumes():
+    pytest.importorskip("submitit")
+    job = sweep.SlurmJob("/tmp/x", 1)
+    task = sweep.expand(sweep.load_spec("smoke"))[0]
+    again = job.checkpoint(task)  # what submitit calls on timeout or preemption
+    assert again.function.root == "/tmp/x" and again.args == (task,)
