@@ -16,7 +16,7 @@ import sys
 import typing
 from pathlib import Path
 
-from .rl.config import ACTORS, ALGOS, FIELDS, TrainConfig, UsageError, flag, make_config
+from .rl.config import FIELDS, PRESETS, TrainConfig, UsageError, flag, make_config
 from .rl.policy import POLICIES
 
 PROG = "python -m popsan_lite"
@@ -88,6 +88,9 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
                    help="continue the run in --out from its last checkpoint; only --steps (to extend it), "
                         "--threads, --device and --metrics-every may be given with it")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                   help="a named option set that explicit options override: ppo_reference = the authors' PPO schedule "
+                        "(10M environment steps, 1,000-step rollouts, evaluation every 100k environment steps)")
     p.add_argument("--tensorboard", action="store_true",
                    help="also log metrics and evaluations to OUT/tensorboard (needs the tensorboard extra)")
     add_config_options(p, _resolved_for_help(argv if argv is not None else sys.argv[1:]))
@@ -169,6 +172,8 @@ def run_train(args, argv) -> dict:
              if f.metadata["cli"] and getattr(args, name, None) is not None}
     if "hidden" in given:
         given["hidden"] = tuple(given["hidden"])
+    if args.preset:
+        given = {**PRESETS[args.preset], **given}
     command = " ".join([PROG, shlex.join(argv)])
     if args.resume:
         return train(None, args.out, resume=True, progress=not args.quiet, changes=given,

@@ -262,3 +262,14 @@ def test_tensorboard_missing_is_one_sentence(tmp_path, capsys, monkeypatch):
     err = one_sentence(capsys, 2, ["train", "--actor", "mlp", "--steps", "300", "--tensorboard", "--quiet",
                                    "--out", str(tmp_path / "r")])
     assert 'pip install "popsan_lite[tensorboard]"' in err
+
+
+def test_the_ppo_reference_preset(tmp_path, monkeypatch):
+    import popsan_lite.rl.train as rl_train
+    from popsan_lite.cli import build_parser, run_train
+    seen = {}
+    monkeypatch.setattr(rl_train, "train", lambda cfg, out, **kw: seen.setdefault("cfg", cfg))
+    argv = ["train", "--preset", "ppo_reference", "--eval-every", "200000", "--out", str(tmp_path / "r")]
+    run_train(build_parser(argv).parse_args(argv), argv)
+    cfg = seen["cfg"]  # the preset, with the explicit --eval-every on top
+    assert (cfg.algo, cfg.steps, cfg.rollout_steps, cfg.num_envs, cfg.eval_every) == ("ppo", 10_000_000, 1000, 10, 200_000)

@@ -27,6 +27,13 @@ POPULATION = ("popsan", "popmlp")  # actors with population encoder and decoder
 OFF_POLICY = ("td3", "ddpg", "sac")
 # Options that do not change what a run computes: a resumed run may change them.
 EXECUTION = ("threads", "device", "metrics_every")
+# Named option sets (``train --preset NAME``; explicit options override them).
+PRESETS = {
+    # The authors' PPO schedule in popsan_lite's unit, environment steps: their script counts one step per step
+    # of its 10 parallel environments, so its "1M steps" are 10M environment steps, in rollouts of 1,000 steps
+    # per environment, evaluated every 10k of its steps = every 100k environment steps (README, "Deviations").
+    "ppo_reference": {"algo": "ppo", "steps": 10_000_000, "rollout_steps": 1000, "eval_every": 100_000},
+}
 
 
 class UsageError(ValueError):
