@@ -74,6 +74,13 @@ def add_policy_option(parser: argparse.ArgumentParser) -> None:
                              "final: the actor at its last evaluation (policy.pt) (default: best)")
 
 
+def add_encoder_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--encoder", choices=("deterministic", "probabilistic"), default="deterministic",
+                        help="the deployed encoder: deterministic (the chip's integer IF encoder, as the authors deployed "
+                             "every policy, also those trained with probabilistic encoding) or probabilistic "
+                             "(Bernoulli spikes) (default: deterministic)")
+
+
 def add_episodes_option(parser: argparse.ArgumentParser, default: int) -> None:
     parser.add_argument("--episodes", type=int, default=default, help=f"evaluation episodes (default: {default})")
 
@@ -109,6 +116,7 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     p.add_argument("run_dir")
     add_episodes_option(p, 10)
     add_policy_option(p)
+    add_encoder_option(p)
     for name, text in (("quantize", "8-bit weights and integer threshold"), ("integer-decay", "12-bit multiply-and-shift decays"),
                        ("bit-widths", "24-bit current and voltage"), ("delays", "one step of delay per layer"),
                        ("integer-encoder", "int(A*100) integer encoder"), ("stagger", "start each layer one step later")):
@@ -118,6 +126,7 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     p.add_argument("run_dir")
     add_episodes_option(p, 3)
     add_policy_option(p)
+    add_encoder_option(p)
     p.add_argument("--json", action="store_true", help="print the full report as JSON instead of the table")
 
     p = sub.add_parser("convert", help="DNN-to-SNN conversion of a --actor popmlp run, factor by grid search (JSON)")
@@ -229,9 +238,9 @@ def main(argv=None) -> int:
             elif args.command == "loihi":
                 opts = LoihiOptions(args.quantize, args.integer_decay, args.bit_widths, args.delays,
                                     args.integer_encoder, args.stagger)
-                print(json.dumps(commands.loihi_report(args.run_dir, args.episodes, opts, args.policy), indent=2))
+                print(json.dumps(commands.loihi_report(args.run_dir, args.episodes, opts, args.policy, args.encoder), indent=2))
             elif args.command == "energy":
-                report = commands.energy_report(args.run_dir, args.episodes, policy=args.policy)
+                report = commands.energy_report(args.run_dir, args.episodes, policy=args.policy, encoder=args.encoder)
                 print(json.dumps(report, indent=2) if args.json
                       else format_table(report) + "\n\n" + report["what_the_model_can_and_cannot_say"])
             elif args.command == "convert":

@@ -41,10 +41,22 @@ def evaluate_run(run_dir, episodes: int = 10, seed: int | None = None, policy: s
             **pol.describe()}
 
 
-def loihi_report(run_dir, episodes: int = 10, options: loihi.LoihiOptions | None = None, policy: str = "best") -> dict:
+def deployed_popsan(pol, command: str, encoder: str):
+    """(PopSAN, post) of a run as deployed: with the chip's ``encoder`` ("deterministic", the default of
+    ``loihi`` and ``energy`` as the authors deployed every policy, or "probabilistic": Bernoulli spikes)."""
+    if encoder not in ("deterministic", "probabilistic"):
+        raise UsageError(f"--encoder must be deterministic or probabilistic, got {encoder!r}")
+    net, post = pol.popsan(command)
+    net.encoder.encoding = encoder  # the float network runs with the same encoder as the chip
+    return net, post
+
+
+def loihi_report(run_dir, episodes: int = 10, options: loihi.LoihiOptions | None = None, policy: str = "best",
+                 encoder: str = "deterministic") -> dict:
     """Float PopSAN vs simulated Loihi on the same evaluation episodes (paper Table 1, rows 1-2)."""
     pol = load_run(run_dir, policy)
-    net, post = pol.popsan("loihi")
+    trained_encoding = pol.cfg.encoding
+    net, post = deployed_popsan(pol, "loihi", encoder)
     cfg = pol.cfg
     sim = loihi.LoihiPopSAN(net, options, seed=cfg.seed)
 
@@ -64,22 +76,23 @@ def loihi_report(run_dir, episodes: int = 10, options: loihi.LoihiOptions | None
     env.close()
     c = sim.counters
     result = {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "episodes": episodes, **pol.describe(),
-              "options": vars(sim.opt),
+              "options": vars(sim.opt), "encoder": encoder, "trained_encoding": trained_encoding,
               "float": {"mean_return": float(float_returns.mean()), "std_return": float(float_returns.std())},
               "loihi": {"mean_return": float(loihi_returns.mean()), "std_return": float(loihi_returns.std())},
               "timesteps": net.timesteps, "reset": net.snn.options["reset"],
               "layer_scales": [round(layer.scale, 2) for layer in sim.layers],
               "overflows": {"current_wraps": c.current_wraps, "voltage_saturations": c.voltage_saturations},
               "simulator_inferences_per_second": round(speed, 1)}
-    if sim.opt == loihi.LoihiOptions():  # the full chip model: kept in the run folder for `report`
+    if sim.opt == loihi.LoihiOptions() and encoder == "deterministic":  # the deployed chip: kept for `report`
         write_json(Path(run_dir) / result_name("loihi", policy), result)
     return result
 
 
-def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str = "best") -> dict:
+def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str = "best",
+                  encoder: str = "deterministic") -> dict:
     """Rows in the layout of the paper's Table 2: its measurements, then this package's modelled energies."""
     pol = load_run(run_dir, policy)
-    net, post = pol.popsan("energy")
+    net, post = deployed_popsan(pol, "energy", encoder)
     cfg, spec = pol.cfg, pol.spec
     sim = loihi.LoihiPopSAN(net, seed=cfg.seed)
 
@@ -116,7 +129,7 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
         row["dnn_over_popsan"] = round(row["uJ_per_inference"] / popsan_uj["total"], 2)
     table = energy.PAPER_TABLE2
     return {
-        "run": str(run_dir), "env": cfg.env, "episodes": episodes, **pol.describe(),
+        "run": str(run_dir), "env": cfg.env, "episodes": episodes, **pol.describe(), "encoder": encoder,
         "loihi_mean_return": float(returns.mean()),
         "paper_table2_measured": [dict(zip(["method", "device", "idle_W", "dynamic_W", "inferences_per_s",
                                             "uJ_per_inference"], r)) for r in table],

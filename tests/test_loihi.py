@@ -120,18 +120,75 @@ def test_integer_encoder_hand_case():
 
 def test_operation_counters_hand_case():
     net = trained_like(obs_dim=1, act_dim=1, hidden=(3,))
-    sim = LoihiPopSAN(net, LoihiOptions(delays=False))
-    out = sim.run(np.zeros((1, 1)))
-    c = sim.counters
-    n_h, n_out = 3, 10
+    with torch.no_grad():
+        net.snn.layers[1].fc.weight[:, 0] = 0.0  # hidden neuron 0 reaches no output neuron
+        net.snn.layers[1].fc.bias[:3] = 0.0  # and the bias neuron reaches 7 of the 10 outputs
+    T, n_in, n_h, n_out, K = 5, 10, 3, 10, 2
+    for delays, steps in ((False, T), (True, T + K)):
+        sim = LoihiPopSAN(net, LoihiOptions(delays=delays))
+        out = sim.run(np.zeros((1, 1)))
+        c = sim.counters
+        x, h, o = out["input"][:, 0], out["layers"][0][:, 0], out["layers"][1][:, 0]
+        W1, W2 = sim.layers[0].weight, sim.layers[1].weight
+        # a spike reaches only the synapses whose quantised weight is not zero; bias neurons spike with their layer
+        expected_syn = (x.sum(0) @ np.count_nonzero(W1, axis=0) + T * np.count_nonzero(sim.layers[0].bias)
+                        + h.sum(0) @ np.count_nonzero(W2, axis=0) + T * np.count_nonzero(sim.layers[1].bias))
+        assert np.count_nonzero(W2[:, 0]) == 0 and np.count_nonzero(sim.layers[1].bias) == 7
+        assert c.synaptic_ops == expected_syn
+        # every compartment (10 relays, 2 bias neurons, 3 + 10 LIF neurons) is updated at every chip step
+        assert c.neuron_updates_active == x.sum() + h.sum() + o.sum() + T * K
+        assert c.neuron_updates_active + c.neuron_updates_inactive == steps * (n_in + K + n_h + n_out)
+        assert c.spikes == x.sum() + h.sum() + K * T  # encoder, hidden layer and the two bias neurons
+        assert c.output_spikes == o.sum()  # the output layer's spikes go to the host
+    # the earlier rule: each layer's window only, every synapse counted
+    old = LoihiPopSAN(net, LoihiOptions(delays=False), count_every_step=False, count_zero_weights=True)
+    out = old.run(np.zeros((1, 1)))
     x, h, o = out["input"], out["layers"][0], out["layers"][1]
-    T = 5
-    expected_syn = (x.sum() + T) * n_h + (h.sum() + T) * n_out  # every spike x fan-out, bias neuron each step
-    assert c.synaptic_ops == expected_syn
-    assert c.neuron_updates_active == h.sum() + o.sum()
-    assert c.neuron_updates_active + c.neuron_updates_inactive == T * (n_h + n_out)
-    assert c.spikes == x.sum() + h.sum() + 2 * T  # encoder, hidden layer and the two bias neurons
-    assert c.output_spikes == o.sum()  # the output layer's spikes go to the host
+    assert old.counters.synaptic_ops == (x.sum() + T) * n_h + (h.sum() + T) * n_out
+    assert old.counters.neuron_updates_active == h.sum() + o.sum()
+    assert old.counters.neuron_updates_active + old.counters.neuron_updates_inactive == T * (n_h + n_out)
+
+
+def test_embedded_encoder_subtracts_its_threshold_as_encoder_c_does():
+    """v += a; spike if v > 99; v -= 99 (the reference encoder.c). Against v -= 100: identical at
+    T = 5, but 20 of the 101 integer inputs change their spike trains at T = 15 and 51 at T = 25."""
+    def reference(a, T, sub):
+        v, out = 0, []
+        for _ in range(T):
+            v += a
+            out.append(int(v > 99))
+            v -= sub * out[-1]
+        return out
+    net = trained_like()
+    with torch.no_grad():
+        net.encoder.mu.zero_()
+    for T, changed in ((5, 0), (15, 20), (25, 51)):
+        assert sum(reference(a, T, 99) != reference(a, T, 100) for a in range(101)) == changed
+    net.timesteps = 25
+    sim = LoihiPopSAN(net)
+    # choose observations whose stimulations int(A * 100) are 0..100 (dimension 0, neuron 0 has mu = 0, sigma ~ .387)
+    a = np.arange(101)
+    sigma = net.encoder.sigma[0, 0].item()
+    s = np.zeros((101, 5))
+    s[:, 0] = sigma * np.sqrt(-2 * np.log(np.clip((a + 0.5) / 100, 1e-12, 1.0)))
+    s[100, 0] = 0.0  # A = 1 exactly
+    x = sim.encode(s)[:, :, 0]  # (T, 101)
+    assert np.trunc(np.exp(-0.5 * (s[:, 0] / sigma) ** 2) * 100).astype(int).tolist() == a.tolist()
+    for i in range(101):
+        assert x[:, i].astype(int).tolist() == reference(i, 25, 99), i
+
+
+def test_probabilistic_runs_are_deployed_with_the_deterministic_encoder():
+    net = trained_like()
+    with torch.no_grad():
+        net.encoder.encoding = "probabilistic"
+    s = np.random.default_rng(0).normal(size=(32, 5))
+    deployed = LoihiPopSAN(net)  # the default for the loihi and energy commands is chosen by them; the class follows the net
+    bern = LoihiPopSAN(net, encoding="probabilistic", seed=1)
+    det = LoihiPopSAN(net, encoding="deterministic")
+    assert deployed.probabilistic and not det.probabilistic
+    assert np.array_equal(det.encode(s), det.encode(s))  # deterministic: the same spikes every time
+    assert not np.array_equal(bern.encode(s), bern.encode(s))
 
 
 def test_energy_model_arithmetic():
@@ -178,3 +235,21 @@ def test_commands_on_a_trained_run(tmp_path, capsys):
     capsys.readouterr()
     assert main(["loihi", str(tmp_path / "mlp")]) == 2
     assert "needs a PopSAN run" in capsys.readouterr().err
+
+
+def test_loihi_command_deploys_a_probabilistic_run_with_the_deterministic_encoder(tmp_path, capsys):
+    from popsan_lite.cli import main
+    from popsan_lite.rl.config import make_config
+    from popsan_lite.rl.train import train
+    train(make_config("td3", "popsan", "Pendulum-v1", steps=300, start_steps=100, update_after=100, eval_every=300,
+                      eval_episodes=1, hidden=(32, 32), encoding="probabilistic"), tmp_path / "run", progress=False)
+    results = []
+    for _ in range(2):
+        assert main(["loihi", str(tmp_path / "run"), "--episodes", "1"]) == 0
+        results.append(json.loads(capsys.readouterr().out))
+    first = results[0]
+    assert (first["encoder"], first["trained_encoding"], first["policy"]) == ("deterministic", "probabilistic", "best")
+    assert results[0]["loihi"] == results[1]["loihi"] and results[0]["float"] == results[1]["float"]  # no randomness
+    assert json.loads((tmp_path / "run" / "loihi.json").read_text())["encoder"] == "deterministic"
+    assert main(["loihi", str(tmp_path / "run"), "--episodes", "1", "--encoder", "probabilistic"]) == 0
+    assert json.loads(capsys.readouterr().out)["encoder"] == "probabilistic"

@@ -24,8 +24,10 @@ def test_notebook_layout(path):
     assert nb.metadata["kernelspec"]["name"] == "python3"
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert all(not c.get("outputs") and c.get("execution_count") is None for c in code), "commit it stripped"
-    tagged = [c for c in code if "parameters" in c.metadata.get("tags", [])]
-    assert len(tagged) == 1 and "POPSAN_SMOKE" in tagged[0].source
+    tagged = [i for i, c in enumerate(code) if "parameters" in c.metadata.get("tags", [])]
+    assert len(tagged) == 1
+    # the mode is read in the parameters cell or resolved in the cell after it
+    assert "POPSAN_SMOKE" in code[tagged[0]].source or "POPSAN_SMOKE" in code[tagged[0] + 1].source
     first, last = nb.cells[0], nb.cells[-1]
     assert first.cell_type == "markdown" and "Time:" in first.source and "learn" in first.source
     assert last.cell_type == "markdown" and "Exercises" in last.source

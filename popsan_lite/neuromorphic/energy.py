@@ -12,14 +12,17 @@ shows the sensitivity of the total to every figure).
 
 The deep actor: multiply-accumulates of its three layers times Horowitz, "Computing's energy
 problem (and what we can do about it)", ISSCC 2014, 45 nm: fp32 multiply 3.7 pJ, fp32 add 0.9 pJ.
-That counts arithmetic only. It leaves out memory traffic (Horowitz: 5 pJ per 32-bit read from
-an 8 KB SRAM, about 640 pJ from DRAM), instruction overhead, idle and static power: the things
-that dominate the measured, whole-system figures of the paper's Table 2.
+That counts arithmetic only. It leaves out memory traffic (5 pJ per 32-bit read from an 8 KB SRAM,
+640 pJ per 32-bit read from DRAM: the 32-bit figures of Han et al., "Learning both weights and
+connections for efficient neural networks", NeurIPS 2015, Table 1, which restate Horowitz's
+64-bit figures), instruction overhead, idle and static power: the things that dominate the
+measured, whole-system figures of the paper's Table 2.
 """
 from __future__ import annotations
 
 LOIHI_PJ = {"synaptic_op": 23.6, "neuron_update_active": 81.0, "neuron_update_inactive": 52.0,
             "spike_in_tile": 1.7, "tile_hop": 3.5}
+# fp32 arithmetic: Horowitz 2014 (45 nm); 32-bit memory reads: Han et al. 2015, Table 1 (from Horowitz's 64-bit figures)
 HOROWITZ_PJ = {"fp32_mult": 3.7, "fp32_add": 0.9, "sram_read_32bit_8kB": 5.0, "dram_read_32bit": 640.0}
 
 # Paper Table 2 (HalfCheetah-v3), measured on whole systems: method, device, idle W, dynamic W,

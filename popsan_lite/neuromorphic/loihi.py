@@ -18,8 +18,19 @@ Chip arithmetic, per compartment and step (as in Intel's bit-accurate Lava model
 
 i.e. decay by multiply-and-shift truncating toward zero, synaptic input and threshold shifted
 left by 6 bits. The Gaussian stimulation A is computed on the host and sent as int(A * 100); the
-embedded x86 core runs the encoder IF neurons in integers (v += a; spike if v > 99; v -= 100);
-the host decodes the output spike counts (float).
+embedded x86 core runs the encoder IF neurons in integers (v += a; spike if v > 99; then v -= 99,
+as the authors' ``encoder.c`` does); the host decodes the output spike counts (float). Policies
+trained with probabilistic encoding (TD3/DDPG on Hopper and Walker2d) are deployed with this
+deterministic encoder by default, as the authors deployed them (their ``encoder.c`` has no random
+mode); ``encoding="probabilistic"`` keeps Bernoulli spikes.
+
+Operation counts (``Counters``; ``neuromorphic/energy.py`` prices them). Loihi services every
+compartment at every chip step of an inference (T + K steps when pipelined): the encoder's relay
+compartments, the bias neurons and every LIF neuron, active (it spiked) or not. A spike costs one
+synaptic operation per synapse it reaches whose quantised weight is not zero (the reference masks
+zero-weight synapses out). ``count_every_step=False`` and ``count_zero_weights=True`` give the
+simpler counts of earlier versions (only each layer's T-step window, every synapse), to show what
+each rule changes.
 
 Pipelining: on Loihi a spike reaches the next layer one step later. Layer k (1-based) is started
 at chip step k, one step after the layer before; an inference runs T + K steps and the output is
@@ -117,14 +128,19 @@ class LoihiPopSAN:
     """Map ``net`` to Loihi and simulate it: ``sim(s) -> actions`` for normalised observations
     (B, obs_dim) or (obs_dim,), like ``net(s)``. ``sim.run(s)`` also returns the spike trains."""
 
-    def __init__(self, net: PopSAN, options: LoihiOptions | None = None, seed: int = 0):
+    def __init__(self, net: PopSAN, options: LoihiOptions | None = None, seed: int = 0, encoding: str | None = None,
+                 count_every_step: bool = True, count_zero_weights: bool = False):
         self.opt = options or LoihiOptions()
+        self.count_every_step, self.count_zero_weights = count_every_step, count_zero_weights
         opts = net.snn.options
         check_hard_reset(opts["reset"], "the Loihi mapping")
         f64 = lambda t: t.detach().cpu().double().numpy()  # noqa: E731
         self.T, self.obs_dim = net.timesteps, net.obs_dim
         self.mu, self.sigma, self.eps = f64(net.encoder.mu), f64(net.encoder.sigma), net.encoder.eps
-        self.probabilistic = net.encoder.encoding == "probabilistic"
+        self.encoding = encoding or net.encoder.encoding  # the deployed encoder (see the module docstring)
+        if self.encoding not in ("deterministic", "probabilistic"):
+            raise ValueError(f"encoding must be deterministic or probabilistic, got {self.encoding!r}")
+        self.probabilistic = self.encoding == "probabilistic"
         self.rng = np.random.default_rng(seed)
         self.d_c, self.d_v, self.v_th = opts["d_c"], opts["d_v"], opts["v_th"]
         self.du = round(DECAY_UNITY * (1 - self.d_c))  # 2048
@@ -140,6 +156,10 @@ class LoihiPopSAN:
         self.act_dim, self.out_pop = net.decoder.act_dim, net.decoder.pop
         self.output, self.act_limit = net.output, net.act_limit
         self.counters = Counters(per_layer_spikes=[0] * (len(self.layers) + 1))
+        # synapses each input (and the bias neuron) reaches: its fan-out, less the zero weights
+        self.fan_out = [np.full(l.weight.shape[1], l.weight.shape[0]) if count_zero_weights
+                        else np.count_nonzero(l.weight, axis=0) for l in self.layers]
+        self.bias_fan_out = [l.bias.size if count_zero_weights else int(np.count_nonzero(l.bias)) for l in self.layers]
 
     # -- host and embedded core --------------------------------------------------------------
     def encode(self, s: np.ndarray) -> np.ndarray:
@@ -154,7 +174,7 @@ class LoihiPopSAN:
             for t in range(self.T):
                 v += a
                 out[t] = v > ENC_THRESHOLD
-                v -= ENC_SCALE * out[t].astype(np.int64)
+                v -= ENC_THRESHOLD * out[t].astype(np.int64)  # encoder.c: v -= 99
             return out
         if self.probabilistic:
             return (self.rng.random(out.shape) < A).astype(float)
@@ -194,14 +214,17 @@ class LoihiPopSAN:
         dtype = np.int64 if (self.opt.quantize and self.opt.integer_decay) else float
         return np.zeros((batch, n), dtype=dtype), np.zeros((batch, n), dtype=dtype)
 
-    def _count(self, k: int, x: np.ndarray, o: np.ndarray, fan_out: int) -> None:
+    def _count(self, k: int, x: np.ndarray, o: np.ndarray) -> None:
+        """Layer k stepped once on input spikes x (B, N_in), emitting o (B, N_k)."""
         c = self.counters
-        in_spikes = int(x.sum())
-        c.synaptic_ops += (in_spikes + x.shape[0]) * fan_out  # input spikes and the bias neuron
+        c.synaptic_ops += int(x.sum(0) @ self.fan_out[k]) + x.shape[0] * self.bias_fan_out[k]  # inputs, bias neuron
         c.spikes += x.shape[0]  # the bias neuron's spike
         fired = int(o.sum())
-        c.neuron_updates_active += fired
-        c.neuron_updates_inactive += o.size - fired
+        c.neuron_updates_active += fired  # the LIF neurons that fired in this step
+        if self.count_every_step:
+            c.neuron_updates_active += x.shape[0]  # and the bias neuron, which spikes with its layer
+        else:  # the earlier rule: only the stepped layer's own neurons, active or not
+            c.neuron_updates_inactive += o.size - fired
         c.per_layer_spikes[k + 1] += fired
         if k < len(self.layers) - 1:
             c.spikes += fired  # delivered on the chip to the next layer
@@ -214,6 +237,7 @@ class LoihiPopSAN:
         s = np.asarray(s, dtype=float).reshape(-1, self.obs_dim)
         B, T, K = s.shape[0], self.T, len(self.layers)
         x_enc = self.encode(s)
+        active_before = self.counters.neuron_updates_active
         self.counters.spikes += int(x_enc.sum())
         self.counters.per_layer_spikes[0] += int(x_enc.sum())
         states = [self._zero_state(B, l.bias.size) for l in self.layers]
@@ -223,7 +247,7 @@ class LoihiPopSAN:
                 x = x_enc[t]
                 for k, layer in enumerate(self.layers):
                     states[k], x = self._step(layer, states[k], x)
-                    self._count(k, trains[k - 1][t] if k else x_enc[t], x, layer.bias.size)
+                    self._count(k, trains[k - 1][t] if k else x_enc[t], x)
                     trains[k][t] = x
         else:  # chip time: every spike is delivered one step later through a buffer
             sent = [np.zeros((B, x_enc.shape[2]))] + [np.zeros((B, l.bias.size)) for l in self.layers]
@@ -236,14 +260,20 @@ class LoihiPopSAN:
                     start = k + 1 if self.opt.stagger else 0
                     if not self.opt.stagger or start <= tau < start + T:
                         states[k], o = self._step(layer, states[k], arriving[k])
-                        self._count(k, arriving[k], o, layer.bias.size)
+                        self._count(k, arriving[k], o)
                     else:
                         o = np.zeros((B, layer.bias.size))
                     slot = tau - start if self.opt.stagger else tau - K
                     if 0 <= slot < T:
                         trains[k][slot] = o
                     sent.append(o)
-        self.counters.inferences += B
+        c = self.counters
+        c.inferences += B
+        if self.count_every_step:  # every compartment, every chip step: relays, bias neurons, LIF neurons
+            c.neuron_updates_active += int(x_enc.sum())  # relay compartments that spiked
+            steps = T + K if self.opt.delays else T
+            compartments = x_enc.shape[2] + K + sum(l.bias.size for l in self.layers)
+            c.neuron_updates_inactive += B * steps * compartments - (c.neuron_updates_active - active_before)
         counts = trains[-1].sum(0)
         a = (counts / T).reshape(B, self.act_dim, self.out_pop)
         a = (a * self.dec_w).sum(-1) + self.dec_b  # decoded on the host, full precision
