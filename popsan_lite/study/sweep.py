@@ -105,7 +105,7 @@ def list_specs() -> dict:
 def load_spec(name_or_path) -> dict:
     """A spec by shipped name (``table1_td3``) or by path."""
     path = Path(name_or_path)
-    if not path.exists():
+    if not path.is_file():
         shipped = SPECS / f"{name_or_path}.toml"
         if not shipped.exists():
             raise UsageError(f"no sweep spec {name_or_path!r}: give a TOML file or one of {', '.join(list_specs())}")
@@ -115,6 +115,7 @@ def load_spec(name_or_path) -> dict:
     except tomllib.TOMLDecodeError as exc:
         raise UsageError(f"{path} is not valid TOML ({exc}); see popsan_lite/study/specs/ for examples") from None
     spec.setdefault("sweep", {}).setdefault("name", path.stem)
+    spec["sweep"]["path"] = str(path)
     if not spec.get("row"):
         raise UsageError(f"{path} has no [[row]]: a sweep needs at least one named row of runs")
     return spec
@@ -352,7 +353,7 @@ def sweep(spec_name, out, backend: str = "local", workers: int = 2, threads: int
     spec = load_spec(spec_name)
     root = Path(out)
     RunFolder(root).create()
-    (root / "spec.toml").write_bytes(Path(spec_name if Path(spec_name).exists() else SPECS / f"{spec_name}.toml").read_bytes())
+    (root / "spec.toml").write_bytes(Path(spec["sweep"]["path"]).read_bytes())  # the spec this folder was swept with
     tasks = expand(spec)
     todo = [t for t in tasks if state(root, t) != "done"]
     total = sum(t.config().steps for t in tasks)
