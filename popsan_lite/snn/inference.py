@@ -96,31 +96,23 @@ class NumpyPopSAN:
         return self.act_limit * np.tanh(a) if self.tanh else a
 
 
-def parameter_key(net: torch.nn.Module) -> tuple:
-    """Identity and version counter of every parameter: changes whenever any weight changes."""
-    return tuple((id(p), p._version) for p in net.parameters())
-
-
-def applies(net, obs: torch.Tensor) -> bool:
-    """Whether the NumPy path can stand in for ``net(obs)``: one CPU observation, a PopSAN with
-    deterministic encoding and hard reset."""
-    return (obs.shape[0] == 1 and obs.device.type == "cpu" and isinstance(net, PopSAN)
-            and net.encoder.encoding == "deterministic" and net.snn.options["reset"] == "hard")
-
-
 class SingleObservationPath:
     """``path(obs) == net(obs)``, through a ``NumpyPopSAN`` copy where that applies; the copy is
-    rebuilt whenever a parameter of ``net`` changed since it was made (``parameter_key``)."""
+    rebuilt whenever a parameter of ``net`` changed since it was made (their version counters)."""
 
     def __init__(self, net: torch.nn.Module):
         self.net, self._copy, self._key = net, None, None
+        self._params = list(net.parameters())  # the tensors themselves: load_state_dict copies into them
+        # a network's type and reset rule never change; its encoder's mode may (checked at every call)
+        self._encoder = net.encoder if isinstance(net, PopSAN) and net.snn.options["reset"] == "hard" else None
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         net = self.net
-        if obs.dim() != 2 or not applies(net, obs):
+        if (self._encoder is None or obs.dim() != 2 or obs.shape[0] != 1 or obs.device.type != "cpu"
+                or self._encoder.encoding != "deterministic"):
             return net(obs)
         check_obs(obs, net.obs_dim, "PopSAN")
-        key = parameter_key(net)
+        key = tuple(p._version for p in self._params)
         if key != self._key:
             self._copy, self._key = NumpyPopSAN(net), key
         return torch.from_numpy(self._copy(obs[0].numpy())).unsqueeze(0)
