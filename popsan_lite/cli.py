@@ -141,9 +141,11 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.add_argument("--smooth", type=int, default=3, help="moving-average window of the curves")
 
-    p = sub.add_parser("export-nir", help="write a PopSAN run's spiking layers as a NIR graph")
+    p = sub.add_parser("export-nir", help="write a PopSAN run's spiking layers as a NIR graph (time in seconds)")
     p.add_argument("run_dir")
     p.add_argument("out")
+    p.add_argument("--dt", type=float, default=1e-4,
+                   help="seconds per PopSAN timestep; time constants are written for it (default: 1e-4, snnTorch's)")
     add_policy_option(p)
 
     p = sub.add_parser("sweep", help="run a grid of training runs (a shipped spec or a TOML file) and report it")
@@ -249,7 +251,7 @@ def main(argv=None) -> int:
                 print(json.dumps(commands.convert_run(args.run_dir, args.timesteps, args.reset, args.episodes,
                                                       policy=args.policy), indent=2))
             elif args.command == "export-nir":
-                print(json.dumps(commands.export_nir_run(args.run_dir, args.out, args.policy)))
+                print(json.dumps(commands.export_nir_run(args.run_dir, args.out, args.policy, args.dt)))
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

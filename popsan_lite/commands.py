@@ -195,10 +195,13 @@ def load_conversions(run_dir) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(Path(run_dir).glob("conversion_T*_*.json"))]
 
 
-def export_nir_run(run_dir, out, policy: str = "best") -> dict:
+def export_nir_run(run_dir, out, policy: str = "best", dt: float = nir.DEFAULT_DT) -> dict:
+    if not dt > 0:
+        raise UsageError(f"--dt must be a positive number of seconds, got {dt}")
     pol = load_run(run_dir, policy)
     net, _ = pol.popsan("export-nir")
-    return {"written": str(nir.export_nir(net, out)), "layers": len(net.snn.layers), **pol.describe(),
+    return {"written": str(nir.export_nir(net, out, dt)), "layers": len(net.snn.layers), "dt_seconds": dt,
+            **pol.describe(),
             "host": "population encoder and decoder stay on the host (graph metadata 'popsan_lite')"}
 
 

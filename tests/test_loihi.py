@@ -208,7 +208,7 @@ def test_nir_round_trip_gives_the_same_actions(tmp_path):
     nir.write(path, to_nir(net))
     graph = nir.read(path)
     assert [type(graph.nodes[n]).__name__ for n in ("affine1", "lif1", "affine3", "lif3")] == ["Affine", "CubaLIF"] * 2
-    assert np.allclose(graph.nodes["lif1"].tau_syn, 2.0) and np.allclose(graph.nodes["lif1"].tau_mem, 4.0)
+    assert np.allclose(graph.nodes["lif1"].tau_syn, 2e-4) and np.allclose(graph.nodes["lif1"].tau_mem, 4e-4)  # seconds, dt = 1e-4
     back = from_nir(path)
     s = torch.randn(128, 5)
     with torch.no_grad():
