@@ -47,3 +47,17 @@ def test_notebook_executes_in_smoke_mode(path, tmp_path, monkeypatch):
         if cell.cell_type == "code" and "plt.show()" in cell.source:
             images = [o for o in cell.outputs if "image/png" in o.get("data", {})]
             assert images, f"cell {i} calls plt.show() but displayed no figure"
+
+
+def test_papermill_sets_the_smoke_mode(tmp_path, monkeypatch):
+    """The parameters cell holds plain values: ``papermill -p SMOKE True`` alone (no POPSAN_SMOKE in
+    the environment) gives the smoke budgets, and a budget set explicitly wins over the mode."""
+    pm = pytest.importorskip("papermill")
+    monkeypatch.delenv("POPSAN_SMOKE", raising=False)
+    src = next(p for p in NOTEBOOKS if p.name.startswith("01_"))
+    out = tmp_path / "01.ipynb"
+    pm.execute_notebook(str(src), str(out), parameters={"SMOKE": True, "LONG_T": 77}, kernel_name="python3",
+                        cwd=str(tmp_path), progress_bar=False)
+    nb = nbformat.read(out, as_version=4)
+    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+    assert "mode: smoke {'SWEEP_POINTS': 60, 'LONG_T': 77}" in text
