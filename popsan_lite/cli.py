@@ -167,6 +167,15 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     p.add_argument("--slurm-local", action="store_true", help="slurm: run the job array with submitit's local executor (testing)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    p = sub.add_parser("rollout", help="render an evaluation episode of one or more runs (side by side) as a GIF")
+    p.add_argument("run_dir", nargs="+")
+    p.add_argument("--out", required=True, help="the GIF to write")
+    add_policy_option(p)
+    p.add_argument("--loihi", action="store_true", help="act through the simulated Loihi chip (PopSAN runs)")
+    p.add_argument("--episode", type=int, default=0, help="which evaluation episode (its seed) (default: 0)")
+    p.add_argument("--steps", type=int, default=300, help="at most this many steps (default: 300)")
+    p.add_argument("--size", type=int, default=240, help="frame width in pixels (default: 240)")
+
     p = sub.add_parser("bench", help="benchmarks (print JSON): learn, speed")
     p.add_argument("which", choices=("learn", "speed"))
     p.add_argument("--out", default="runs/bench")
@@ -250,6 +259,9 @@ def main(argv=None) -> int:
                     raise UsageError(f"--timesteps must be at least 1, got {args.timesteps}")
                 print(json.dumps(commands.convert_run(args.run_dir, args.timesteps, args.reset, args.episodes,
                                                       policy=args.policy), indent=2))
+            elif args.command == "rollout":
+                print(json.dumps(commands.render_rollout(args.run_dir, args.out, args.policy, args.loihi, args.episode,
+                                                         args.steps, args.size)))
             elif args.command == "export-nir":
                 print(json.dumps(commands.export_nir_run(args.run_dir, args.out, args.policy, args.dt)))
     except UsageError as exc:

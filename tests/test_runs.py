@@ -273,3 +273,26 @@ def test_the_ppo_reference_preset(tmp_path, monkeypatch):
     run_train(build_parser(argv).parse_args(argv), argv)
     cfg = seen["cfg"]  # the preset, with the explicit --eval-every on top
     assert (cfg.algo, cfg.steps, cfg.rollout_steps, cfg.num_envs, cfg.eval_every) == ("ppo", 10_000_000, 1000, 10, 200_000)
+
+
+def test_rollout_gif_of_a_mujoco_policy_and_its_loihi_twin(tmp_path, capsys):
+    """The shipped InvertedPendulum policy rendered headless (MUJOCO_GL=egl), float and chip side by side."""
+    pytest.importorskip("PIL")
+    from PIL import Image
+
+    from popsan_lite.commands import CHECKPOINTS, rollout_frames
+    run = CHECKPOINTS / "ip_td3_popsan"
+    try:
+        frames, ret = rollout_frames(run, max_steps=20, size=64)
+    except UsageError as exc:  # only a machine without OpenGL skips; any other error fails
+        if "GL" not in str(exc):
+            raise
+        pytest.skip(f"no OpenGL here: {exc}")
+    assert len(frames) == 21 and frames[0].shape == (64, 64, 3) and ret > 0
+    out = tmp_path / "ip.gif"
+    assert main(["rollout", str(run), str(run), "--out", str(out), "--steps", "20", "--size", "64"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    gif = Image.open(out)
+    assert gif.size == (128, 64) and gif.n_frames == info["frames"] == 21
+    assert main(["rollout", str(run), "--loihi", "--out", str(tmp_path / "chip.gif"), "--steps", "5", "--size", "32"]) == 0
+    assert json.loads(capsys.readouterr().out)["loihi"] is True

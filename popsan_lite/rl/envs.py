@@ -29,10 +29,11 @@ class EnvSpec:
     max_episode_steps: int
 
 
-def make_env(env_id: str, max_ep_len: int = 1000):
+def make_env(env_id: str, max_ep_len: int = 1000, **make_kwargs):
     """``gymnasium.make`` with the checks popsan_lite needs, each failing in one clear sentence.
 
-    The episode limit is the task's registered limit, capped at ``max_ep_len``. Action bounds
+    The episode limit is the task's registered limit, capped at ``max_ep_len``; ``make_kwargs`` go
+    to ``gymnasium.make`` (``render_mode="rgb_array"`` for rollout videos). Action bounds
     that are not the same symmetric interval in every dimension are rescaled to [-1, 1] with
     ``gymnasium.wrappers.RescaleAction`` (the policy then acts in those units).
     """
@@ -48,7 +49,7 @@ def make_env(env_id: str, max_ep_len: int = 1000):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # MuJoCo's deprecation chatter
-            env = gym.make(env_id, max_episode_steps=limit)
+            env = gym.make(env_id, max_episode_steps=limit, **make_kwargs)
     except error.DependencyNotInstalled as exc:
         raise UsageError(f"{env_id} needs MuJoCo, which is not installed ({exc}); install it with "
                          "pip install 'gymnasium[mujoco]'") from None
