@@ -176,6 +176,11 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=300, help="at most this many steps (default: 300)")
     p.add_argument("--size", type=int, default=240, help="frame width in pixels (default: 240)")
 
+    p = sub.add_parser("site", help="build the course site (Sphinx + myst-nb): README, notebooks, course guide, results")
+    p.add_argument("--out", default="notebooks/_build/site", help="the site folder (default: notebooks/_build/site)")
+    p.add_argument("--smoke", action="store_true", help="execute the notebooks at smoke budgets (minutes; default: teaching budgets)")
+    p.add_argument("--executed", default=None, help="a folder of already executed notebooks to render instead")
+
     p = sub.add_parser("bench", help="benchmarks (print JSON): learn, speed")
     p.add_argument("which", choices=("learn", "speed"))
     p.add_argument("--out", default="runs/bench")
@@ -235,6 +240,9 @@ def main(argv=None) -> int:
                                   args.parallelism, args.slurm_local, args.device)
             print(sweep.format_summary(summary))
             return 1 if summary["failed"] else 0
+        elif args.command == "site":
+            from .site import build_site
+            print(json.dumps(build_site(args.out, args.smoke, args.executed), indent=2))
         elif args.command == "bench":
             from .study import bench
             result = bench.learn(args.out, quick=args.quick, only=args.only, threads=args.threads) \

@@ -36,7 +36,7 @@ def test_notebook_layout(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
-def test_notebook_executes_in_smoke_mode(path, tmp_path, monkeypatch):
+def test_notebook_executes_in_smoke_mode(path, tmp_path, tmp_path_factory, monkeypatch):
     monkeypatch.setenv("POPSAN_SMOKE", "1")
     monkeypatch.delenv("MPLBACKEND", raising=False)  # the kernel's own inline backend, as for a reader
     nb = nbformat.read(path, as_version=4)
@@ -47,6 +47,9 @@ def test_notebook_executes_in_smoke_mode(path, tmp_path, monkeypatch):
         if cell.cell_type == "code" and "plt.show()" in cell.source:
             images = [o for o in cell.outputs if "image/png" in o.get("data", {})]
             assert images, f"cell {i} calls plt.show() but displayed no figure"
+    executed = tmp_path_factory.getbasetemp() / "executed_notebooks"  # the site test renders these
+    executed.mkdir(exist_ok=True)
+    nbformat.write(nb, executed / path.name)
 
 
 def test_papermill_sets_the_smoke_mode(tmp_path, monkeypatch):

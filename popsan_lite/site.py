@@ -1,0 +1,115 @@
+"""The course site: ``python -m popsan_lite site --out DIR [--smoke]``.
+
+A static HTML site built with Sphinx and myst-nb (the ``site`` extra): the README as home page,
+the notebooks in reading order with their figures and videos, executed at teaching budgets (or
+at smoke budgets, ``--smoke``: minutes instead of most of an hour), the course guide
+(``notebooks/course.md``) and the results committed in ``notebooks/results/``. Its Sphinx
+configuration lives in ``notebooks/site/``; maths is typeset by a MathJax 2 copy served with the
+site, so reading it needs no network. The notebooks are executed here (nbclient, a fresh kernel
+each, in a scratch folder), or taken already executed from ``--executed DIR``; Sphinx then only
+renders them.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from .rl.config import UsageError
+
+REPO = Path(__file__).resolve().parents[1]
+NOTEBOOKS = REPO / "notebooks"
+
+
+def execute_notebooks(dest: Path, smoke: bool, timeout: int = 1800) -> dict:
+    """Execute every notebook into ``dest`` (same names); returns seconds per notebook."""
+    import nbformat
+    from nbclient import NotebookClient
+
+    dest.mkdir(parents=True, exist_ok=True)
+    env_before = os.environ.get("POPSAN_SMOKE")
+    os.environ["POPSAN_SMOKE"] = "1" if smoke else "0"
+    times = {}
+    try:
+        for path in sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb")):
+            nb = nbformat.read(path, as_version=4)
+            start = time.perf_counter()
+            with tempfile.TemporaryDirectory() as scratch:
+                NotebookClient(nb, timeout=timeout, kernel_name="python3",
+                               resources={"metadata": {"path": scratch}}).execute()
+            times[path.name] = round(time.perf_counter() - start, 1)
+            nbformat.write(nb, dest / path.name)
+    finally:
+        if env_before is None:
+            os.environ.pop("POPSAN_SMOKE", None)
+        else:
+            os.environ["POPSAN_SMOKE"] = env_before
+    return times
+
+
+def stage(src: Path, executed: Path) -> None:
+    """The Sphinx source folder: configuration, home page, course guide, executed notebooks,
+    results and the local MathJax."""
+    try:
+        import jupyter_server_mathjax
+    except ImportError:
+        raise UsageError('the site needs the site extra (Sphinx, myst-nb, a local MathJax); install it with '
+                         'pip install "popsan_lite[site]"') from None
+    shutil.copy(NOTEBOOKS / "site" / "conf.py", src / "conf.py")
+    index = (NOTEBOOKS / "site" / "index.md").read_text()
+    shutil.copy(REPO / "README.md", src / "README.md")
+    shutil.copy(NOTEBOOKS / "course.md", src / "course.md")
+    (src / "notebooks").mkdir()
+    for nb in sorted(executed.glob("[0-9][0-9]_*.ipynb")):
+        shutil.copy(nb, src / "notebooks" / nb.name)
+    results = NOTEBOOKS / "results"
+    pages = []
+    if results.is_dir():
+        for md in sorted(results.rglob("*.md")):
+            rel = md.relative_to(results)
+            (src / "results" / rel.parent).mkdir(parents=True, exist_ok=True)
+            shutil.copy(md, src / "results" / rel)
+            for png in md.parent.glob("*.png"):
+                shutil.copy(png, src / "results" / rel.parent / png.name)
+            pages.append(f"results/{rel.with_suffix('')}")
+    if pages:
+        index += "\n```{toctree}\n:maxdepth: 1\n:caption: Results\n\n" + "\n".join(pages) + "\n```\n"
+    (src / "index.md").write_text(index.replace("```{include} ../README.md", "```{include} README.md"))
+    mathjax = Path(jupyter_server_mathjax.__file__).parent / "static"
+    shutil.copytree(mathjax, src / "_static" / "mathjax")
+
+
+def build_site(out, smoke: bool = False, executed=None, timeout: int = 1800) -> dict:
+    """Execute (or reuse) the notebooks and render the site into ``out``; returns timings."""
+    try:
+        import myst_nb  # noqa: F401
+        import sphinx  # noqa: F401
+    except ImportError:
+        raise UsageError('the site needs Sphinx and myst-nb, which are not installed; install them with '
+                         'pip install "popsan_lite[site]"') from None
+    out = Path(out)
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        if executed is None:
+            executed = tmp / "executed"
+            times = execute_notebooks(executed, smoke, timeout)
+        else:
+            executed, times = Path(executed), {}
+            missing = {p.name for p in NOTEBOOKS.glob("[0-9][0-9]_*.ipynb")} - {p.name for p in executed.glob("*.ipynb")}
+            if missing:
+                raise UsageError(f"{executed} lacks executed copies of {', '.join(sorted(missing))}")
+        executed_seconds = time.perf_counter() - start
+        (tmp / "src").mkdir()
+        stage(tmp / "src", executed)
+        proc = subprocess.run([sys.executable, "-m", "sphinx", "-b", "html", "-q", str(tmp / "src"), str(out)],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise UsageError(f"sphinx-build failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode}")
+    return {"out": str(out), "index": str(out / "index.html"), "smoke": smoke, "notebook_seconds": times,
+            "execute_seconds": round(executed_seconds, 1), "total_seconds": round(time.perf_counter() - start, 1),
+            "warnings": [w for w in proc.stderr.splitlines() if "WARNING" in w]}

@@ -1,0 +1,136 @@
+"""The course site builds at smoke budgets and a real headless browser (Debian's chromium with
+its driver) opens every page: no error output, every image loads, maths is typeset, internal
+links resolve, no resource fails to load. Screenshots of two pages are kept in
+``notebooks/_build/screenshots/`` (or ``$POPSAN_ARTIFACTS``). Skips where the site extra or the
+browser is absent."""
+import functools
+import http.server
+import os
+import shutil
+import threading
+from pathlib import Path
+from urllib.parse import urljoin, urlparse
+
+import pytest
+
+pytest.importorskip("sphinx")
+pytest.importorskip("myst_nb")
+pytest.importorskip("jupyter_server_mathjax")
+webdriver = pytest.importorskip("selenium.webdriver")
+
+CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
+REPO = Path(__file__).resolve().parent.parent
+ARTIFACTS = Path(os.environ.get("POPSAN_ARTIFACTS", REPO / "notebooks" / "_build" / "screenshots"))
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    from popsan_lite.site import build_site
+
+    if os.environ.get("POPSAN_SITE_DIR"):  # a site built already (``python -m popsan_lite site``), checked as it is
+        return Path(os.environ["POPSAN_SITE_DIR"]), {}
+    executed = tmp_path_factory.getbasetemp() / "executed_notebooks"  # written by test_notebooks, when it ran
+    have = executed.is_dir() and len(list(executed.glob("*.ipynb"))) == len(list((REPO / "notebooks").glob("[0-9][0-9]_*.ipynb")))
+    out = tmp_path_factory.mktemp("site")
+    info = build_site(out, smoke=True, executed=executed if have else None)
+    return out, info
+
+
+@pytest.fixture(scope="module")
+def browser(site):
+    if not (CHROMIUM and DRIVER):
+        pytest.skip("Debian's chromium and chromium-driver are not installed (.ci/run installs them)")
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service
+
+    root, _ = site
+    class Quiet(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *args):
+            pass
+    handler = functools.partial(Quiet, directory=str(root))
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    opts = Options()
+    opts.binary_location = CHROMIUM
+    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                 "--window-size=1200,1600"):
+        opts.add_argument(flag)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(service=Service(DRIVER), options=opts)
+    driver.set_page_load_timeout(60)
+    driver.set_script_timeout(60)
+    yield driver, f"http://127.0.0.1:{server.server_address[1]}/"
+    driver.quit()
+    server.shutdown()
+
+
+def pages(root: Path) -> list[str]:
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*.html")
+                  if not p.relative_to(root).parts[0].startswith("_") and p.name not in ("genindex.html", "search.html"))
+
+
+def test_the_site_has_every_notebook_and_the_course_guide(site):
+    root, info = site
+    names = pages(root)
+    assert "index.html" in names and "course.html" in names
+    for nb in sorted((REPO / "notebooks").glob("[0-9][0-9]_*.ipynb")):
+        assert f"notebooks/{nb.stem}.html" in names, nb.stem
+    assert (root / "_static" / "mathjax" / "MathJax.js").exists()  # maths needs no network
+
+
+def test_every_page_in_a_real_browser(site, browser):
+    root, _ = site
+    driver, base = browser
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    problems, checked_math = [], 0
+    for page in pages(root):
+        url = urljoin(base, page)
+        driver.get(url)
+        driver.execute_async_script(  # wait for MathJax (loaded asynchronously, where a page has maths) to typeset
+            "const done = arguments[0]; let waited = 0;"
+            "const hasMath = document.querySelector('span.math, div.math') !== null;"
+            "(function poll() {"
+            "  if (window.MathJax && MathJax.Hub && MathJax.Hub.Queue) { MathJax.Hub.Queue(() => done()); }"
+            "  else if (!hasMath || waited > 20000) { done(); }"
+            "  else { waited += 100; setTimeout(poll, 100); }"
+            "})();")
+        state = driver.execute_script("""
+            const imgs = [...document.images];
+            return {
+              broken: imgs.filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.src),
+              images: imgs.length,
+              tracebacks: document.querySelectorAll('.output.traceback, .traceback').length,
+              math: document.querySelectorAll('span.math, div.math').length,
+              typeset: document.querySelectorAll('.MathJax, .MathJax_Display, .MathJax_CHTML').length,
+              raw_tex: [...document.querySelectorAll('.MathJax_Error, .MathJax_Preview')].filter(e => e.textContent.trim()).length,
+              links: [...document.querySelectorAll('a[href]')].map(a => a.href),
+            };""")
+        if state["broken"]:
+            problems.append(f"{page}: images that did not load: {state['broken'][:3]}")
+        if state["tracebacks"]:
+            problems.append(f"{page}: {state['tracebacks']} error outputs")
+        if state["math"]:
+            checked_math += 1
+            if not state["typeset"] or state["raw_tex"]:
+                problems.append(f"{page}: maths not typeset ({state['math']} formulas, {state['typeset']} rendered)")
+        for href in state["links"]:
+            target = urlparse(href)
+            if target.netloc != urlparse(base).netloc or target.scheme not in ("http", "https"):
+                continue  # external links are not followed
+            path = root / target.path.lstrip("/")
+            if target.path.endswith("/"):
+                path = path / "index.html"
+            if not path.exists():
+                problems.append(f"{page}: broken internal link {href}")
+        severe = [e["message"] for e in driver.get_log("browser")
+                  if e["level"] == "SEVERE" and "favicon.ico" not in e["message"]  # the browser's own request
+                  and "about:blank" not in e["message"]  # MathJax 2 probes web-font support with about:blank
+                  and "/mathjax/fonts/HTML-CSS/TeX/" not in e["message"]]  # optional TeX web fonts: STIX-Web stands in
+        if severe:
+            problems.append(f"{page}: browser errors {severe[:2]}")
+        if page in ("index.html", "notebooks/02_surrogate_gradients_and_bptt.html"):
+            driver.save_screenshot(str(ARTIFACTS / (page.replace("/", "__").replace(".html", ".png"))))
+    assert not problems, "\n".join(problems)
+    assert checked_math >= 5  # the notebooks' maths was found and typeset
+    assert (ARTIFACTS / "index.png").exists() and (ARTIFACTS / "notebooks__02_surrogate_gradients_and_bptt.png").exists()
