@@ -335,9 +335,9 @@ class Run:
     def log_metrics(self, info: dict, updates: int, obs: torch.Tensor) -> None:
         """Fold one update's ``info`` (tensors or floats) in; every ``metrics_every`` updates write
         their means, throughput and (spiking actors) the spike statistics on ``obs``."""
-        for k, v in info.items():
+        for k, v in info.items():  # summed as tensors: no device sync until a row is written
             s = self.metric_sums.setdefault(k, [0.0, 0])
-            s[0] += float(v)
+            s[0] = s[0] + (v.detach() if isinstance(v, torch.Tensor) else float(v))
             s[1] += 1
         before = self.updates // self.cfg.metrics_every
         self.updates += updates
@@ -346,7 +346,7 @@ class Run:
         step0, wall0 = self.last_metrics
         wall = self.wall()
         row = {"step": self.step, "updates": self.updates}
-        row.update({k: s / n for k, (s, n) in sorted(self.metric_sums.items()) if n})
+        row.update({k: float(s) / n for k, (s, n) in sorted(self.metric_sums.items()) if n})
         net = self.agent.spiking_net()
         if net is not None:
             row.update(spike_statistics(net, obs))
@@ -381,8 +381,8 @@ class Run:
             rng["cuda"] = torch.cuda.get_rng_state_all()
         save_checkpoint(folder / CHECKPOINT, {
             **common, "wall_seconds": row[4], "agent": self.agent.state_dict(), "rng": rng, "progress": self.rows,
-            "updates": self.updates, "metric_sums": {k: torch.tensor(v, dtype=torch.float64)
-                                                     for k, v in self.metric_sums.items()}, **extra})
+            "updates": self.updates, "metric_sums": {k: torch.tensor([float(s), n], dtype=torch.float64)
+                                                     for k, (s, n) in self.metric_sums.items()}, **extra})
         write_progress(folder / PROGRESS, self.rows)
         plot_curve(folder / CURVE, self.rows, f"{cfg.algo.upper()}-{cfg.actor} on {cfg.env} (seed {cfg.seed})")
         if self.tb is not None:
