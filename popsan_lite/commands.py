@@ -8,7 +8,6 @@ which policy it used. The domain modules never see a run folder.
 """
 from __future__ import annotations
 
-import json
 import shutil
 import sys
 from pathlib import Path
@@ -189,10 +188,6 @@ def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int 
               "grid": {str(g): round(float(r.mean()), 2) for g, r in search.items()}}
     write_json(Path(run_dir) / result_name(f"conversion_T{timesteps}_{reset}", policy), result)
     return result
-
-
-def load_conversions(run_dir) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted(Path(run_dir).glob("conversion_T*_*.json"))]
 
 
 def export_nir_run(run_dir, out, policy: str = "best", dt: float = nir.DEFAULT_DT) -> dict:

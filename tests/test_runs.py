@@ -4,8 +4,6 @@ best and final policies, metrics.csv and the spike monitor."""
 import json
 import subprocess
 import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest

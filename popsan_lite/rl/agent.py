@@ -8,7 +8,6 @@ import torch
 from torch import nn
 from torch.autograd.graph import increment_version
 
-from ..snn.inference import SingleObservationPath
 from ..snn.networks import MLPActor, PopMLPActor, PopSAN
 from ..snn.ratesan import RateSAN
 from .config import SPIKING, TrainConfig

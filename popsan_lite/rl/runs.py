@@ -233,17 +233,6 @@ class RunFolder:
     def has_checkpoint(self) -> bool:
         return (self / CHECKPOINT).exists()
 
-    def is_finished(self) -> bool:
-        """Whether the run reached its configured budget (from ``progress.csv``, cheap to read)."""
-        if not (self / CONFIG).exists() or not (self / PROGRESS).exists():
-            return False
-        cfg = json.loads((self / CONFIG).read_text())
-        rows = read_progress(self / PROGRESS)
-        return bool(rows) and int(rows[-1]["step"]) >= int(cfg["steps"])
-
-    def read_config(self) -> TrainConfig:
-        return TrainConfig.from_dict(json.loads((self / CONFIG).read_text()))
-
     def write_config(self, cfg: TrainConfig) -> None:
         write_json(self / CONFIG, cfg.to_dict())
 

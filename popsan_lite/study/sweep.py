@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import json
 import os
 import re
 import shlex
@@ -433,6 +432,3 @@ def format_dry_run(d: dict) -> str:
                  f"({d['estimate_basis']})")
     return "\n".join(lines)
 
-
-def describe(spec_name) -> str:
-    return json.dumps(load_spec(spec_name), indent=2)
