@@ -294,3 +294,18 @@ def test_rollout_gif_of_a_mujoco_policy_and_its_loihi_twin(tmp_path, capsys):
     assert gif.size == (128, 64) and gif.n_frames == info["frames"] == 21
     assert main(["rollout", str(run), "--loihi", "--out", str(tmp_path / "chip.gif"), "--steps", "5", "--size", "32"]) == 0
     assert json.loads(capsys.readouterr().out)["loihi"] is True
+
+
+def test_loihi_and_convert_deploy_the_best_policy_by_default(tmp_path, monkeypatch):
+    from popsan_lite.commands import convert_run, loihi_report
+    from popsan_lite.rl import runs
+    for actor in ("popsan", "popmlp"):
+        scores = iter([-100.0, -50.0, -300.0])  # best at the second of three evaluations
+        monkeypatch.setattr(runs, "evaluate", lambda *a, **k: np.array([next(scores)]))
+        train(tiny_td3(actor, steps=900), tmp_path / actor, progress=False)
+    monkeypatch.undo()
+    chip = loihi_report(tmp_path / "popsan", episodes=1)
+    assert (chip["policy"], chip["policy_step"], chip["policy_eval_return"]) == ("best", 600, -50.0)
+    assert loihi_report(tmp_path / "popsan", episodes=1, policy="final")["policy_step"] == 900
+    conv = convert_run(tmp_path / "popmlp", episodes=1, factors=(1.0,))
+    assert (conv["policy"], conv["policy_step"]) == ("best", 600)
