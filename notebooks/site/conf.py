@@ -15,6 +15,7 @@ myst_enable_extensions = ["dollarmath", "amsmath"]
 myst_heading_anchors = 3
 myst_update_mathjax = False  # the MathJax 3 settings it would add stop MathJax 2 from typesetting
 nb_execution_mode = "off"  # the site command executes the notebooks itself, or reuses executed copies
+nb_ipywidgets_js = {}  # progress-bar widgets render as text; no widget JavaScript from a CDN
 html_theme = "alabaster"
 html_theme_options = {"page_width": "1100px", "sidebar_width": "230px"}
 html_static_path = ["_static"]
