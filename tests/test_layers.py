@@ -9,7 +9,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent / "popsan_lite"
 # layer of each subpackage or top-level module; a module may import only from lower layers or its own
-LAYER = {"version": 0, "snn": 1, "rl": 2, "neuromorphic": 2, "study": 3, "commands": 4, "quickstart": 4, "site": 4,
+LAYER = {"version": 0, "snn": 1, "rl": 2, "neuromorphic": 2, "study": 3, "commands": 4, "quickstart": 4, "site": 4, "exercises": 3,
          "cli": 5, "__main__": 6, "__init__": 6}
 NEVER = {"neuromorphic": {"rl", "study", "commands"}, "snn": {"rl", "neuromorphic", "study", "commands"}}
 MODEL_LAYER_ALLOWED = {"torch", "numpy", "math", "time", "__future__"}

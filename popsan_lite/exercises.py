@@ -1,0 +1,232 @@
+"""Checkers for the notebooks' coding exercises.
+
+Each ``check_*`` runs a student's function on hidden cases against the library's own
+implementation and either prints one line of praise or raises ``ExerciseError`` with one
+sentence saying what is wrong. A starter that still raises ``NotImplementedError`` is reported
+as not done yet. The solutions live apart, in ``notebooks/solutions/`` (``solution(name)`` loads
+one; the notebooks' smoke runs use them, so CI checks every exercise end to end).
+"""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .snn.coding import EPS, deterministic_spikes
+from .snn.neurons import D_C, D_V, V_TH, WINDOW
+
+SOLUTIONS = Path(__file__).resolve().parents[1] / "notebooks" / "solutions"
+
+
+class ExerciseError(AssertionError):
+    """What is wrong with an exercise, in one sentence."""
+
+
+def solution(name: str):
+    """The reference solution ``name`` (``"01.lif_step"``: the function ``lif_step`` of
+    ``notebooks/solutions/nb01.py``)."""
+    module, func = name.split(".")
+    path = SOLUTIONS / f"nb{module}.py"
+    spec = importlib.util.spec_from_file_location(f"popsan_solutions_nb{module}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return getattr(mod, func)
+
+
+def _call(fn, *args, what: str):
+    try:
+        return fn(*args)
+    except NotImplementedError:
+        raise ExerciseError(f"{what} is not done yet: replace the `raise NotImplementedError` with your code") from None
+    except Exception as exc:  # the student's code crashed: say where, in one sentence
+        raise ExerciseError(f"{what} raised {type(exc).__name__}: {exc}") from None
+
+
+def _close(got, want, atol=1e-6) -> bool:
+    try:
+        return torch.allclose(torch.as_tensor(got, dtype=torch.float64), torch.as_tensor(want, dtype=torch.float64), atol=atol)
+    except (TypeError, RuntimeError, ValueError):
+        return False
+
+
+def _ok(what: str) -> None:
+    print(f"{what}: correct on every hidden case.")
+
+
+# -- notebook 01 ---------------------------------------------------------------------------------
+def check_lif_step(fn) -> None:
+    """``fn(c, v, o_prev, inp) -> (c, v, o)``: one step of Algorithm 1 lines 9-11 with hard reset."""
+    what = "lif_step"
+    rng = np.random.default_rng(1)
+    for case in range(40):
+        c, v = torch.tensor(rng.normal(0.3, 0.4, 6)), torch.tensor(rng.normal(0.3, 0.5, 6))
+        o_prev = torch.tensor((rng.random(6) < 0.5).astype(float))
+        inp = torch.tensor(rng.normal(0.2, 0.3, 6))
+        if case == 0:  # the boundary: exactly at threshold does not fire
+            c, v, o_prev, inp = torch.zeros(6), torch.zeros(6), torch.zeros(6), torch.full((6,), V_TH)
+        want_c = D_C * c + inp
+        want_v = D_V * v * (1 - o_prev) + want_c
+        want_o = (want_v > V_TH).double()
+        got = _call(fn, c.clone(), v.clone(), o_prev.clone(), inp.clone(), what=what)
+        if not isinstance(got, tuple) or len(got) != 3:
+            raise ExerciseError(f"{what} must return the tuple (c, v, o), got {type(got).__name__}")
+        gc, gv, go = got
+        if not _close(gc, want_c):
+            raise ExerciseError(f"{what}: the current is wrong; c_t = d_c c_(t-1) + input, with d_c = {D_C}")
+        if not _close(gv, D_V * v + want_c) and not _close(gv, want_v):
+            raise ExerciseError(f"{what}: the voltage is wrong; v_t = d_v v_(t-1) (1 - o_(t-1)) + c_t, with d_v = {D_V}")
+        if not _close(gv, want_v):
+            raise ExerciseError(f"{what}: the voltage ignores the reset; multiply the decayed voltage by (1 - o_(t-1))")
+        if not _close(go, want_o):
+            raise ExerciseError(f"{what}: the spikes are wrong; o_t = 1 exactly when v_t > V_th = {V_TH} (strictly)")
+    _ok(what)
+
+
+def check_firing_count(fn) -> None:
+    """``fn(current, T) -> int``: spikes of one hard-reset LIF neuron driven by a constant current."""
+    from .snn.neurons import simulate_lif
+    what = "firing_count"
+    for current in np.linspace(0.0, 1.2, 49):
+        for T in (1, 5, 15):
+            want = int(simulate_lif(torch.full((T, 1), float(current), dtype=torch.float64))[2].sum())
+            got = _call(fn, float(current), T, what=what)
+            if got != want:
+                raise ExerciseError(f"{what}({current:.3f}, T={T}) returned {got}, but the neuron spikes {want} times")
+    _ok(what)
+
+
+# -- notebook 02 ---------------------------------------------------------------------------------
+def check_pseudo_gradient(fn) -> None:
+    """``fn(v) -> z(v)``: the rectangular pseudo-gradient (supplementary eq. 7), V_th = a = 0.5."""
+    what = "pseudo_gradient"
+    v = torch.tensor([-1.0, -0.01, 0.0, 1e-6, 0.25, 0.5, 0.75, 0.999999, 1.0, 1.5], dtype=torch.float64)
+    want = ((v - V_TH).abs() < WINDOW).double()
+    got = _call(fn, v.clone(), what=what)
+    if not _close(got, want):
+        edges = _close(torch.as_tensor(got, dtype=torch.float64)[[2, 8]], torch.ones(2))
+        raise ExerciseError(f"{what}: the window is open, |v - V_th| < a: z must be 0 at v = 0 and v = 1"
+                            if edges else f"{what}: z(v) must be 1 inside |v - V_th| < a = {WINDOW} and 0 outside")
+    _ok(what)
+
+
+def check_bptt_step(fn) -> None:
+    """``fn(g_o, v, o, g_v_next, g_c_next) -> (g_v, g_c)``: one step of the BPTT recursion
+    (supplementary eq. 9, corrected), reset detached."""
+    what = "bptt_step"
+    rng = np.random.default_rng(2)
+    for _ in range(30):
+        g_o, g_v_next, g_c_next = (torch.tensor(rng.normal(size=5)) for _ in range(3))
+        v = torch.tensor(rng.normal(0.5, 0.5, 5))
+        o = (v > V_TH).double()
+        z = ((v - V_TH).abs() < WINDOW).double()
+        want_gv = z * g_o + D_V * (1 - o) * g_v_next
+        want_gc = want_gv + D_C * g_c_next
+        got = _call(fn, g_o, v, o, g_v_next, g_c_next, what=what)
+        gv, gc = got
+        if not _close(gv, want_gv):
+            raise ExerciseError(f"{what}: g_v is wrong; g_v_t = z(v_t) g_o_t + d_v (1 - o_t) g_v_(t+1)")
+        if _close(gc, g_v_next + D_C * g_c_next) and not _close(gc, want_gc):
+            raise ExerciseError(f"{what}: that is the printed eq. 9; c_t enters v_t, so g_c_t = g_v_t + d_c g_c_(t+1)")
+        if not _close(gc, want_gc):
+            raise ExerciseError(f"{what}: g_c is wrong; g_c_t = g_v_t + d_c g_c_(t+1)")
+    _ok(what)
+
+
+# -- notebook 03 ---------------------------------------------------------------------------------
+def check_gaussian_field(fn) -> None:
+    """``fn(s, mu, sigma) -> A``: paper eq. 1, broadcasting s (B, N, 1) against mu, sigma (N, P)."""
+    what = "gaussian_field"
+    g = torch.Generator().manual_seed(3)
+    s = torch.randn(7, 4, 1, generator=g, dtype=torch.float64)
+    mu = torch.randn(4, 5, generator=g, dtype=torch.float64)
+    sigma = torch.rand(4, 5, generator=g, dtype=torch.float64) + 0.2
+    want = torch.exp(-0.5 * ((s - mu) / sigma) ** 2)
+    got = _call(fn, s, mu, sigma, what=what)
+    if tuple(torch.as_tensor(got).shape) != (7, 4, 5):
+        raise ExerciseError(f"{what} must return shape (batch, obs_dim, pop) = (7, 4, 5), got {tuple(torch.as_tensor(got).shape)}")
+    if _close(got, torch.exp(-((s - mu) / sigma) ** 2)):
+        raise ExerciseError(f"{what}: missing the factor 1/2 in the exponent of eq. 1")
+    if not _close(got, want):
+        raise ExerciseError(f"{what}: A = exp(-1/2 ((s - mu) / sigma)^2), the Gaussian of paper eq. 1")
+    _ok(what)
+
+
+def check_deterministic_encoder(fn) -> None:
+    """``fn(A, T) -> spikes (T, *A.shape)``: the one-step soft-reset IF encoder of paper eq. 2."""
+    what = "deterministic_encoder"
+    A = torch.tensor([0.0, 0.2, 0.4, 0.5, 0.999, 1.0, 0.7], dtype=torch.float64)
+    for T in (1, 5, 12):
+        want = deterministic_spikes(A, T)
+        got = _call(fn, A.clone(), T, what=what)
+        if tuple(torch.as_tensor(got).shape) != (T, A.numel()):
+            raise ExerciseError(f"{what} must return shape (T, ...) = ({T}, {A.numel()})")
+        if not _close(got, want):
+            hard = torch.zeros_like(A)
+            out = []
+            for _ in range(T):  # the usual mistake: a hard reset instead of subtracting 1 - eps
+                hard = hard + A
+                fire = (hard > 1 - EPS).double()
+                out.append(fire)
+                hard = hard * (1 - fire)
+            if _close(got, torch.stack(out)):
+                raise ExerciseError(f"{what}: after a spike subtract 1 - eps (soft reset), do not zero v")
+            raise ExerciseError(f"{what}: v += A; spike when v > 1 - eps (eps = {EPS}); then v -= 1 - eps for the spikers")
+    _ok(what)
+
+
+# -- notebook 04 ---------------------------------------------------------------------------------
+def check_td3_target(fn) -> None:
+    """``fn(r, d, q1_targ, q2_targ, gamma) -> y``: TD3's target from the twin target critics'
+    values at (s', a'(s'))."""
+    what = "td3_target"
+    r, d = torch.tensor([1.0, -1.0, 0.5]), torch.tensor([0.0, 1.0, 0.0])
+    q1, q2 = torch.tensor([2.5, 3.8, -1.0]), torch.tensor([2.0, 1.4, 4.0])
+    got = _call(fn, r, d, q1, q2, 0.99, what=what)
+    if _close(got, r + 0.99 * (1 - d) * torch.maximum(q1, q2)):
+        raise ExerciseError(f"{what}: use the min of the two target critics (clipped double-Q), not the max")
+    if _close(got, r + 0.99 * torch.minimum(q1, q2)):
+        raise ExerciseError(f"{what}: a terminal transition (d = 1) must not bootstrap: multiply by (1 - d)")
+    if not _close(got, r + 0.99 * (1 - d) * torch.minimum(q1, q2)):
+        raise ExerciseError(f"{what}: y = r + gamma (1 - d) min(Q_targ,1, Q_targ,2)")
+    _ok(what)
+
+
+def check_target_action(fn) -> None:
+    """``fn(mu_targ, noise, sigma, c, limit) -> a'``: TD3's smoothed target action, where ``noise``
+    is a standard normal draw."""
+    what = "target_action"
+    mu = torch.tensor([0.0, 0.9, -0.95, 0.3])
+    noise = torch.tensor([3.0, 1.0, -1.0, -0.5])
+    want = (mu + (0.2 * noise).clamp(-0.5, 0.5)).clamp(-1.0, 1.0)
+    got = _call(fn, mu, noise, 0.2, 0.5, 1.0, what=what)
+    if _close(got, (mu + 0.2 * noise).clamp(-1.0, 1.0)) and not _close(got, want):
+        raise ExerciseError(f"{what}: clip the noise itself to [-c, c] before adding it")
+    if _close(got, mu + (0.2 * noise).clamp(-0.5, 0.5)) and not _close(got, want):
+        raise ExerciseError(f"{what}: clip the target action to the action bounds [-limit, limit]")
+    if not _close(got, want):
+        raise ExerciseError(f"{what}: a' = clip(mu_targ + clip(sigma * noise, -c, c), -limit, limit)")
+    _ok(what)
+
+
+CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count,
+            "02.pseudo_gradient": check_pseudo_gradient, "02.bptt_step": check_bptt_step,
+            "03.gaussian_field": check_gaussian_field, "03.deterministic_encoder": check_deterministic_encoder,
+            "04.target_action": check_target_action, "04.td3_target": check_td3_target}
+
+
+def exercise(name: str, fn, smoke: bool = False) -> bool:
+    """Check the student's ``fn`` for exercise ``name``. In smoke mode (the tests and CI) the
+    reference solution is checked instead and any failure raises; otherwise a wrong or unfinished
+    function prints its one-sentence diagnosis, so that the rest of the notebook still runs."""
+    check = CHECKERS[name]
+    if smoke:
+        check(solution(name))
+        return True
+    try:
+        check(fn)
+        return True
+    except ExerciseError as err:
+        print(f"Not yet: {err}")
+        return False

@@ -1,0 +1,60 @@
+"""Every exercise checker passes the reference solution, fails the starter (not done yet) and
+fails the typical mistakes, each with its one intended sentence."""
+import pytest
+import torch
+
+from popsan_lite import exercises as ex
+from popsan_lite.exercises import ExerciseError, solution
+
+CASES = [("01.lif_step", ex.check_lif_step), ("01.firing_count", ex.check_firing_count),
+         ("02.pseudo_gradient", ex.check_pseudo_gradient), ("02.bptt_step", ex.check_bptt_step),
+         ("03.gaussian_field", ex.check_gaussian_field), ("03.deterministic_encoder", ex.check_deterministic_encoder),
+         ("04.target_action", ex.check_target_action), ("04.td3_target", ex.check_td3_target)]
+
+
+@pytest.mark.parametrize("name, check", CASES, ids=[c[0] for c in CASES])
+def test_solution_passes_and_starter_fails(name, check, capsys):
+    check(solution(name))
+    assert "correct on every hidden case" in capsys.readouterr().out
+
+    def starter(*args):
+        raise NotImplementedError("Student exercise")
+    with pytest.raises(ExerciseError, match=r"is not done yet: replace the `raise NotImplementedError`"):
+        check(starter)
+
+
+@pytest.mark.parametrize("check, wrong, message", [
+    (ex.check_lif_step, lambda c, v, o, i: (0.5 * c + i, 0.75 * v + 0.5 * c + i, (0.75 * v + 0.5 * c + i > 0.5).double()),
+     "ignores the reset"),
+    (ex.check_lif_step, lambda c, v, o, i: (0.5 * c + i, 0.75 * v * (1 - o) + 0.5 * c + i, (0.75 * v * (1 - o) + 0.5 * c + i >= 0.5).double()),
+     "strictly"),
+    (ex.check_pseudo_gradient, lambda v: ((v - 0.5).abs() <= 0.5).double(), "the window is open"),
+    (ex.check_bptt_step, lambda g_o, v, o, gvn, gcn: (((v - .5).abs() < .5).double() * g_o + .75 * (1 - o) * gvn, gvn + .5 * gcn),
+     "that is the printed eq. 9"),
+    (ex.check_gaussian_field, lambda s, mu, sigma: torch.exp(-((s - mu) / sigma) ** 2), "missing the factor 1/2"),
+    (ex.check_deterministic_encoder, None, "subtract 1 - eps"),
+    (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * (1 - d) * torch.maximum(q1, q2), "use the min"),
+    (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * torch.minimum(q1, q2), "must not bootstrap"),
+    (ex.check_target_action, lambda mu, n, s, c, lim: (mu + s * n).clamp(-lim, lim), "clip the noise itself"),
+])
+def test_typical_mistakes_get_their_sentence(check, wrong, message):
+    if wrong is None:  # a hard-reset encoder
+        def wrong(A, T):
+            v, out = torch.zeros_like(A), []
+            for _ in range(T):
+                v = v + A
+                s = (v > 1 - 1e-3).double()
+                out.append(s)
+                v = v * (1 - s)
+            return torch.stack(out)
+    with pytest.raises(ExerciseError, match=message):
+        check(wrong)
+
+
+def test_exercise_helper_prints_for_students_and_raises_in_smoke_mode(capsys):
+    def starter(*args):
+        raise NotImplementedError
+    assert ex.exercise("01.lif_step", starter) is False
+    assert capsys.readouterr().out.startswith("Not yet: lif_step is not done yet")
+    assert ex.exercise("01.lif_step", starter, smoke=True) is True  # the solution, checked
+    assert set(ex.CHECKERS) == {name for name, _ in CASES}
