@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .rl.ppo import gae as reference_gae
 from .snn.coding import EPS, deterministic_spikes
 from .snn.neurons import D_C, D_V, V_TH, WINDOW
 
@@ -210,10 +211,52 @@ def check_target_action(fn) -> None:
     _ok(what)
 
 
+# -- notebook 05 ---------------------------------------------------------------------------------
+def check_squashed_log_prob(fn) -> None:
+    """``fn(u, mu, log_std) -> log pi``: the log-density of a = tanh(u), u ~ N(mu, exp(log_std)),
+    summed over the last dimension."""
+    what = "squashed_log_prob"
+    g = torch.Generator().manual_seed(5)
+    mu, log_std = torch.randn(6, 3, generator=g, dtype=torch.float64), torch.randn(6, 3, generator=g, dtype=torch.float64) * 0.3
+    u = mu + log_std.exp() * torch.randn(6, 3, generator=g, dtype=torch.float64)
+    gauss = torch.distributions.Normal(mu, log_std.exp()).log_prob(u)
+    want = (gauss - torch.log(1 - torch.tanh(u) ** 2)).sum(-1)
+    got = _call(fn, u, mu, log_std, what=what)
+    if _close(got, gauss.sum(-1)):
+        raise ExerciseError(f"{what}: add the change of variables: subtract sum_j log(1 - tanh(u_j)^2)")
+    if tuple(torch.as_tensor(got).shape) != (6,):
+        raise ExerciseError(f"{what} must sum over the action dimension: shape (batch,) = (6,)")
+    if not _close(got, want):
+        raise ExerciseError(f"{what}: log N(u; mu, sigma) - sum_j log(1 - tanh(u_j)^2), summed over actions")
+    _ok(what)
+
+
+# -- notebook 06 ---------------------------------------------------------------------------------
+def check_gae(fn) -> None:
+    """``fn(rew, val, next_val, ended, gamma, lam) -> advantages`` over (steps, envs), where
+    ``next_val`` is V(s_(t+1)) (V of the final observation when truncated, 0 when terminal)."""
+    what = "gae"
+    g = torch.Generator().manual_seed(6)
+    rew, val = torch.randn(9, 3, generator=g), torch.randn(9, 3, generator=g)
+    next_val = torch.randn(9, 3, generator=g)
+    ended = torch.zeros(9, 3)
+    ended[3, 0] = ended[6, 1] = ended[8, 2] = 1.0
+    next_val[3, 0] = 0.0  # a terminal step; (6, 1) is a truncation that bootstraps from next_val
+    want, _ = reference_gae(rew, val, next_val, ended, 0.9, 0.8)
+    got = _call(fn, rew, val, next_val, ended, 0.9, 0.8, what=what)
+    no_cut, _ = reference_gae(rew, val, next_val, torch.zeros_like(ended), 0.9, 0.8)
+    if _close(got, no_cut):
+        raise ExerciseError(f"{what}: the advantage chain must be cut where an episode ended: (1 - ended_t)")
+    if not _close(got, want, atol=1e-5):
+        raise ExerciseError(f"{what}: delta_t = r_t + gamma next_val_t - val_t; A_t = delta_t + gamma lam (1 - ended_t) A_(t+1), from the last step back")
+    _ok(what)
+
+
 CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count,
             "02.pseudo_gradient": check_pseudo_gradient, "02.bptt_step": check_bptt_step,
             "03.gaussian_field": check_gaussian_field, "03.deterministic_encoder": check_deterministic_encoder,
-            "04.target_action": check_target_action, "04.td3_target": check_td3_target}
+            "04.target_action": check_target_action, "04.td3_target": check_td3_target,
+            "05.squashed_log_prob": check_squashed_log_prob, "06.gae": check_gae}
 
 
 def exercise(name: str, fn, smoke: bool = False) -> bool:

@@ -9,7 +9,8 @@ from popsan_lite.exercises import ExerciseError, solution
 CASES = [("01.lif_step", ex.check_lif_step), ("01.firing_count", ex.check_firing_count),
          ("02.pseudo_gradient", ex.check_pseudo_gradient), ("02.bptt_step", ex.check_bptt_step),
          ("03.gaussian_field", ex.check_gaussian_field), ("03.deterministic_encoder", ex.check_deterministic_encoder),
-         ("04.target_action", ex.check_target_action), ("04.td3_target", ex.check_td3_target)]
+         ("04.target_action", ex.check_target_action), ("04.td3_target", ex.check_td3_target),
+         ("05.squashed_log_prob", ex.check_squashed_log_prob), ("06.gae", ex.check_gae)]
 
 
 @pytest.mark.parametrize("name, check", CASES, ids=[c[0] for c in CASES])
@@ -36,6 +37,10 @@ def test_solution_passes_and_starter_fails(name, check, capsys):
     (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * (1 - d) * torch.maximum(q1, q2), "use the min"),
     (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * torch.minimum(q1, q2), "must not bootstrap"),
     (ex.check_target_action, lambda mu, n, s, c, lim: (mu + s * n).clamp(-lim, lim), "clip the noise itself"),
+    (ex.check_squashed_log_prob, lambda u, mu, ls: torch.distributions.Normal(mu, ls.exp()).log_prob(u).sum(-1),
+     "change of variables"),
+    (ex.check_gae, lambda r, v, nv, e, g, l: __import__("popsan_lite.rl.ppo", fromlist=["gae"]).gae(r, v, nv, torch.zeros_like(e), g, l)[0],
+     "must be cut"),
 ])
 def test_typical_mistakes_get_their_sentence(check, wrong, message):
     if wrong is None:  # a hard-reset encoder

@@ -1,0 +1,9 @@
+"""Solutions, notebook 05."""
+import math
+
+import torch
+
+
+def squashed_log_prob(u, mu, log_std):
+    gauss = -0.5 * ((u - mu) / log_std.exp()) ** 2 - log_std - 0.5 * math.log(2 * math.pi)
+    return (gauss - torch.log(1 - torch.tanh(u) ** 2)).sum(-1)  # the change of variables a = tanh(u)

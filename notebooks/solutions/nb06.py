@@ -1,0 +1,11 @@
+"""Solutions, notebook 06."""
+import torch
+
+
+def gae(rew, val, next_val, ended, gamma, lam):
+    adv, running = torch.zeros_like(rew), torch.zeros_like(rew[0])
+    for t in reversed(range(rew.shape[0])):
+        delta = rew[t] + gamma * next_val[t] - val[t]  # bootstraps from V(final obs) when truncated, 0 when terminal
+        running = delta + gamma * lam * (1 - ended[t]) * running  # the chain is cut at every episode end
+        adv[t] = running
+    return adv
