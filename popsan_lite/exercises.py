@@ -252,11 +252,51 @@ def check_gae(fn) -> None:
     _ok(what)
 
 
+# -- notebook 07 ---------------------------------------------------------------------------------
+def check_conversion_factors(fn) -> None:
+    """``fn(weights, biases, maxima, g) -> (weights, biases)``: layer-wise rescaling of DNN-to-SNN
+    conversion (supplementary Sec. 3), lambda_0 = 1: W_k g lambda_(k-1) / lambda_k, b_k g / lambda_k."""
+    what = "conversion_factors"
+    g_ = torch.Generator().manual_seed(7)
+    weights = [torch.randn(4, 3, generator=g_), torch.randn(2, 4, generator=g_)]
+    biases = [torch.randn(4, generator=g_), torch.randn(2, generator=g_)]
+    maxima, g = [2.0, 2.5], 0.5
+    want_w = [g * weights[0] * 1.0 / 2.0, g * weights[1] * 2.0 / 2.5]
+    want_b = [g * biases[0] / 2.0, g * biases[1] / 2.5]
+    got = _call(fn, [w.clone() for w in weights], [b.clone() for b in biases], list(maxima), g, what=what)
+    gw, gb = got
+    if all(_close(a, b) for a, b in zip(gw, [g * w / m for w, m in zip(weights, maxima)])) and not _close(gw[1], want_w[1]):
+        raise ExerciseError(f"{what}: the weights also take the previous layer's maximum: W_k g lambda_(k-1) / lambda_k")
+    if not all(_close(a, b) for a, b in zip(gw, want_w)):
+        raise ExerciseError(f"{what}: W_k^SNN = g W_k lambda_(k-1) / lambda_k, with lambda_0 = 1")
+    if not all(_close(a, b) for a, b in zip(gb, want_b)):
+        raise ExerciseError(f"{what}: b_k^SNN = g b_k / lambda_k")
+    _ok(what)
+
+
+# -- notebook 08 ---------------------------------------------------------------------------------
+def check_l2_separation(fn) -> None:
+    """``fn(encodings) -> float``: the mean L2 distance over all pairs of rows (paper Sec. 3.3)."""
+    what = "l2_separation"
+    x = torch.tensor([[1.0, 0.0, 1.0], [0.0, 1.0, 1.0], [1.0, 0.0, 1.0], [0.0, 0.0, 0.0]], dtype=torch.float64)
+    want = float(torch.pdist(x).mean())
+    got = _call(fn, x.clone(), what=what)
+    with_self = float(torch.cdist(x, x).mean())
+    if abs(float(got) - with_self) < 1e-9:
+        raise ExerciseError(f"{what}: average over pairs of different observations only (i < j), not the zero self-distances")
+    if abs(float(got) - float((torch.pdist(x) ** 2).mean())) < 1e-9 and abs(float(got) - want) > 1e-9:
+        raise ExerciseError(f"{what}: use the L2 distance itself, not its square")
+    if abs(float(got) - want) > 1e-9:
+        raise ExerciseError(f"{what}: the mean over all pairs i < j of ||e_i - e_j||_2")
+    _ok(what)
+
+
 CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count,
             "02.pseudo_gradient": check_pseudo_gradient, "02.bptt_step": check_bptt_step,
             "03.gaussian_field": check_gaussian_field, "03.deterministic_encoder": check_deterministic_encoder,
             "04.target_action": check_target_action, "04.td3_target": check_td3_target,
-            "05.squashed_log_prob": check_squashed_log_prob, "06.gae": check_gae}
+            "05.squashed_log_prob": check_squashed_log_prob, "06.gae": check_gae,
+            "07.conversion_factors": check_conversion_factors, "08.l2_separation": check_l2_separation}
 
 
 def exercise(name: str, fn, smoke: bool = False) -> bool:

@@ -10,7 +10,8 @@ CASES = [("01.lif_step", ex.check_lif_step), ("01.firing_count", ex.check_firing
          ("02.pseudo_gradient", ex.check_pseudo_gradient), ("02.bptt_step", ex.check_bptt_step),
          ("03.gaussian_field", ex.check_gaussian_field), ("03.deterministic_encoder", ex.check_deterministic_encoder),
          ("04.target_action", ex.check_target_action), ("04.td3_target", ex.check_td3_target),
-         ("05.squashed_log_prob", ex.check_squashed_log_prob), ("06.gae", ex.check_gae)]
+         ("05.squashed_log_prob", ex.check_squashed_log_prob), ("06.gae", ex.check_gae),
+         ("07.conversion_factors", ex.check_conversion_factors), ("08.l2_separation", ex.check_l2_separation)]
 
 
 @pytest.mark.parametrize("name, check", CASES, ids=[c[0] for c in CASES])
@@ -41,6 +42,10 @@ def test_solution_passes_and_starter_fails(name, check, capsys):
      "change of variables"),
     (ex.check_gae, lambda r, v, nv, e, g, l: __import__("popsan_lite.rl.ppo", fromlist=["gae"]).gae(r, v, nv, torch.zeros_like(e), g, l)[0],
      "must be cut"),
+    (ex.check_conversion_factors, lambda ws, bs, ms, g: ([g * w / m for w, m in zip(ws, ms)], [g * b / m for b, m in zip(bs, ms)]),
+     "previous layer's maximum"),
+    (ex.check_l2_separation, lambda e: float(torch.cdist(e, e).mean()), "not the zero self-distances"),
+    (ex.check_l2_separation, lambda e: float((torch.pdist(e) ** 2).mean()), "not its square"),
 ])
 def test_typical_mistakes_get_their_sentence(check, wrong, message):
     if wrong is None:  # a hard-reset encoder

@@ -1,0 +1,10 @@
+"""Solutions, notebook 07."""
+
+
+def conversion_factors(weights, biases, maxima, g):
+    new_w, new_b, lam_prev = [], [], 1.0  # lambda_0 = 1: the input A is a rate in [0, 1]
+    for W, b, lam in zip(weights, biases, maxima):
+        new_w.append(g * W * lam_prev / lam)  # weight factor: max of the previous layer / max of this layer
+        new_b.append(g * b / lam)  # bias factor: max of this layer
+        lam_prev = lam
+    return new_w, new_b
