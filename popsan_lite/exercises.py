@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .neuromorphic.loihi import integer_decay as reference_integer_decay
+from .neuromorphic.loihi import map_layer
 from .rl.ppo import gae as reference_gae
 from .snn.coding import EPS, deterministic_spikes
 from .snn.neurons import D_C, D_V, V_TH, WINDOW
@@ -291,12 +293,67 @@ def check_l2_separation(fn) -> None:
     _ok(what)
 
 
+# -- notebook 10 ---------------------------------------------------------------------------------
+def check_integer_decay(fn) -> None:
+    """``fn(x, d) -> x (4096 - d) / 4096`` by multiply and right shift, truncating toward zero
+    (Loihi's 12-bit decay), on an int64 array."""
+    what = "integer_decay"
+    x = np.array([7, -7, 5, -5, 1, -1, 0, 4095, -4095, 123456, -98765], dtype=np.int64)
+    for d in (2048, 1024, 0, 4096, 1):
+        got = np.asarray(_call(fn, x.copy(), d, what=what))
+        want = reference_integer_decay(x, d)
+        if not np.array_equal(got, want):
+            floor = (x * (4096 - d)) >> 12
+            if np.array_equal(got, floor):
+                raise ExerciseError(f"{what}: a right shift of a negative number rounds down (-7 -> -6 at d = 2048); "
+                                    "Loihi truncates toward zero: shift |x (4096 - d)| and restore the sign")
+            raise ExerciseError(f"{what}: sign(y) (|y| >> 12) with y = x (4096 - d), for d = {d}")
+    _ok(what)
+
+
+def check_weight_mapping(fn) -> None:
+    """``fn(W, b, v_th) -> (W_q, b_q, threshold)``: the reference mapping, scale = 255 / max(|W|, |b|)."""
+    what = "weight_mapping"
+    W = np.array([[0.3, -0.15], [0.05, -0.299]])
+    b = np.array([0.1, -0.02])
+    want = map_layer(W, b, 0.5)
+    got = _call(fn, W.copy(), b.copy(), 0.5, what=what)
+    Wq, bq, thr = (np.asarray(v) for v in got)
+    if np.array_equal(Wq, np.round(W * want.scale)) and not np.array_equal(Wq, want.weight):
+        raise ExerciseError(f"{what}: truncate toward zero (np.trunc), do not round: -127.5 becomes -127")
+    if not np.array_equal(Wq, want.weight) or not np.array_equal(bq, want.bias):
+        raise ExerciseError(f"{what}: scale = 255 / max(|W|, |b|); W_q = trunc(clip(W scale, -255, 255)), b_q likewise")
+    if float(thr) != want.threshold:
+        raise ExerciseError(f"{what}: the threshold is trunc(V_th scale) = {int(want.threshold)} here")
+    _ok(what)
+
+
+# -- notebook 11 ---------------------------------------------------------------------------------
+def check_synaptic_ops(fn) -> None:
+    """``fn(spikes, W) -> int``: synaptic operations of a spike raster (T, N_in) through integer
+    weights W (N_out, N_in): every spike times the synapses it reaches with a non-zero weight."""
+    what = "synaptic_ops"
+    rng = np.random.default_rng(11)
+    spikes = (rng.random((5, 6)) < 0.4).astype(float)
+    W = rng.integers(-3, 4, size=(4, 6))
+    W[:, 2] = 0  # an input whose synapses all quantised to zero
+    want = int(spikes.sum(0) @ np.count_nonzero(W, axis=0))
+    got = _call(fn, spikes.copy(), W.copy(), what=what)
+    if int(got) == int(spikes.sum() * W.shape[0]) and int(got) != want:
+        raise ExerciseError(f"{what}: a synapse of weight 0 sends nothing: count only the non-zero weights each spike reaches")
+    if int(got) != want:
+        raise ExerciseError(f"{what}: sum over spikes of the number of non-zero weights in that input's column")
+    _ok(what)
+
+
 CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count,
             "02.pseudo_gradient": check_pseudo_gradient, "02.bptt_step": check_bptt_step,
             "03.gaussian_field": check_gaussian_field, "03.deterministic_encoder": check_deterministic_encoder,
             "04.target_action": check_target_action, "04.td3_target": check_td3_target,
             "05.squashed_log_prob": check_squashed_log_prob, "06.gae": check_gae,
-            "07.conversion_factors": check_conversion_factors, "08.l2_separation": check_l2_separation}
+            "07.conversion_factors": check_conversion_factors, "08.l2_separation": check_l2_separation,
+            "10.integer_decay": check_integer_decay, "10.weight_mapping": check_weight_mapping,
+            "11.synaptic_ops": check_synaptic_ops}
 
 
 def exercise(name: str, fn, smoke: bool = False) -> bool:

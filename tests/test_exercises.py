@@ -1,5 +1,6 @@
 """Every exercise checker passes the reference solution, fails the starter (not done yet) and
 fails the typical mistakes, each with its one intended sentence."""
+import numpy as np
 import pytest
 import torch
 
@@ -11,7 +12,9 @@ CASES = [("01.lif_step", ex.check_lif_step), ("01.firing_count", ex.check_firing
          ("03.gaussian_field", ex.check_gaussian_field), ("03.deterministic_encoder", ex.check_deterministic_encoder),
          ("04.target_action", ex.check_target_action), ("04.td3_target", ex.check_td3_target),
          ("05.squashed_log_prob", ex.check_squashed_log_prob), ("06.gae", ex.check_gae),
-         ("07.conversion_factors", ex.check_conversion_factors), ("08.l2_separation", ex.check_l2_separation)]
+         ("07.conversion_factors", ex.check_conversion_factors), ("08.l2_separation", ex.check_l2_separation),
+         ("10.integer_decay", ex.check_integer_decay), ("10.weight_mapping", ex.check_weight_mapping),
+         ("11.synaptic_ops", ex.check_synaptic_ops)]
 
 
 @pytest.mark.parametrize("name, check", CASES, ids=[c[0] for c in CASES])
@@ -46,6 +49,9 @@ def test_solution_passes_and_starter_fails(name, check, capsys):
      "previous layer's maximum"),
     (ex.check_l2_separation, lambda e: float(torch.cdist(e, e).mean()), "not the zero self-distances"),
     (ex.check_l2_separation, lambda e: float((torch.pdist(e) ** 2).mean()), "not its square"),
+    (ex.check_integer_decay, lambda x, d: (x * (4096 - d)) >> 12, "rounds down"),
+    (ex.check_weight_mapping, lambda W, b, v: (np.round(W * 850).astype(int), np.round(b * 850).astype(int), 425.0), "do not round"),
+    (ex.check_synaptic_ops, lambda s, W: int(s.sum() * W.shape[0]), "weight 0 sends nothing"),
 ])
 def test_typical_mistakes_get_their_sentence(check, wrong, message):
     if wrong is None:  # a hard-reset encoder
