@@ -293,6 +293,42 @@ def check_l2_separation(fn) -> None:
     _ok(what)
 
 
+# -- notebook 09 ---------------------------------------------------------------------------------
+def check_kde_at(fn) -> None:
+    """``fn(points, x, h) -> density``: a 2-D Gaussian kernel density estimate at ``x`` with
+    bandwidth ``h`` on already standardised ``points`` (n, 2)."""
+    what = "kde_at"
+    rng = np.random.default_rng(9)
+    pts = rng.normal(size=(40, 2))
+    for x in (np.zeros(2), np.array([0.5, -1.0]), np.array([2.0, 2.0])):
+        for h in (0.3, 0.8):
+            want = float(np.mean(np.exp(-((pts - x) ** 2).sum(1) / (2 * h * h))) / (2 * np.pi * h * h))
+            got = float(_call(fn, pts.copy(), x.copy(), h, what=what))
+            if np.isclose(got, want * 2 * np.pi * h * h, rtol=1e-7, atol=0) and not np.isclose(got, want, rtol=1e-7, atol=0):
+                raise ExerciseError(f"{what}: normalise each 2-D Gaussian kernel by 1 / (2 pi h^2)")
+            if not np.isclose(got, want, rtol=1e-7, atol=1e-300):
+                raise ExerciseError(f"{what}: the mean over points of exp(-|x - p|^2 / (2 h^2)) / (2 pi h^2)")
+    _ok(what)
+
+
+# -- notebook 12 ---------------------------------------------------------------------------------
+def check_standard_error(fn) -> None:
+    """``fn(values) -> float``: the standard error of the mean of per-seed results (sample std,
+    ddof = 1, over sqrt(n))."""
+    what = "standard_error"
+    for values in ([4243.0, 4505.0, 4706.0], [1.0, 2.0], [5.0, 5.0, 5.0, 9.0]):
+        v = np.array(values)
+        want = float(v.std(ddof=1) / np.sqrt(len(v)))
+        got = float(_call(fn, list(values), what=what))
+        if abs(got - float(v.std(ddof=0) / np.sqrt(len(v)))) < 1e-9 and abs(got - want) > 1e-9:
+            raise ExerciseError(f"{what}: use the sample standard deviation (ddof = 1) for a handful of seeds")
+        if abs(got - float(v.std(ddof=1))) < 1e-9 and abs(got - want) > 1e-9:
+            raise ExerciseError(f"{what}: divide the standard deviation by sqrt(number of seeds)")
+        if abs(got - want) > 1e-9:
+            raise ExerciseError(f"{what}: std(values, ddof=1) / sqrt(len(values))")
+    _ok(what)
+
+
 # -- notebook 10 ---------------------------------------------------------------------------------
 def check_integer_decay(fn) -> None:
     """``fn(x, d) -> x (4096 - d) / 4096`` by multiply and right shift, truncating toward zero
@@ -353,7 +389,7 @@ CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count
             "05.squashed_log_prob": check_squashed_log_prob, "06.gae": check_gae,
             "07.conversion_factors": check_conversion_factors, "08.l2_separation": check_l2_separation,
             "10.integer_decay": check_integer_decay, "10.weight_mapping": check_weight_mapping,
-            "11.synaptic_ops": check_synaptic_ops}
+            "11.synaptic_ops": check_synaptic_ops, "09.kde_at": check_kde_at, "12.standard_error": check_standard_error}
 
 
 def exercise(name: str, fn, smoke: bool = False) -> bool:

@@ -14,7 +14,8 @@ CASES = [("01.lif_step", ex.check_lif_step), ("01.firing_count", ex.check_firing
          ("05.squashed_log_prob", ex.check_squashed_log_prob), ("06.gae", ex.check_gae),
          ("07.conversion_factors", ex.check_conversion_factors), ("08.l2_separation", ex.check_l2_separation),
          ("10.integer_decay", ex.check_integer_decay), ("10.weight_mapping", ex.check_weight_mapping),
-         ("11.synaptic_ops", ex.check_synaptic_ops)]
+         ("11.synaptic_ops", ex.check_synaptic_ops), ("09.kde_at", ex.check_kde_at),
+         ("12.standard_error", ex.check_standard_error)]
 
 
 @pytest.mark.parametrize("name, check", CASES, ids=[c[0] for c in CASES])
@@ -52,6 +53,9 @@ def test_solution_passes_and_starter_fails(name, check, capsys):
     (ex.check_integer_decay, lambda x, d: (x * (4096 - d)) >> 12, "rounds down"),
     (ex.check_weight_mapping, lambda W, b, v: (np.round(W * 850).astype(int), np.round(b * 850).astype(int), 425.0), "do not round"),
     (ex.check_synaptic_ops, lambda s, W: int(s.sum() * W.shape[0]), "weight 0 sends nothing"),
+    (ex.check_kde_at, lambda p, x, h: float(np.mean(np.exp(-((p - x) ** 2).sum(1) / (2 * h * h)))), "normalise each"),
+    (ex.check_standard_error, lambda v: float(np.std(v) / np.sqrt(len(v))), "ddof = 1"),
+    (ex.check_standard_error, lambda v: float(np.std(v, ddof=1)), "sqrt"),
 ])
 def test_typical_mistakes_get_their_sentence(check, wrong, message):
     if wrong is None:  # a hard-reset encoder
