@@ -8,6 +8,8 @@ which policy it used. The domain modules never see a run folder.
 """
 from __future__ import annotations
 
+import io
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -19,7 +21,7 @@ from .neuromorphic import energy, loihi, nir
 from .rl.config import UsageError, make_config
 from .rl.envs import EVAL_STREAM, episode_seed, make_env
 from .rl.policy import load_run
-from .rl.runs import CHECKPOINT, evaluate, load_checkpoint, write_json
+from .rl.runs import CHECKPOINT, atomic_write_bytes, evaluate, load_checkpoint, write_json
 from .rl.train import train
 from .snn.inference import NumpyPopSAN, calls_per_second, numpy_policy
 from .snn.networks import MLPActor
@@ -258,8 +260,6 @@ def rollout_frames(run_dir, policy: str = "best", chip: bool = False, episode: i
 
     MuJoCo renders headless with ``MUJOCO_GL=egl`` (Mesa's EGL; set here unless already set) and
     the classic-control tasks with pygame."""
-    import os
-
     os.environ.setdefault("MUJOCO_GL", "egl")
     pol = load_run(run_dir, policy)
     if chip:
@@ -292,8 +292,6 @@ def rollout_frames(run_dir, policy: str = "best", chip: bool = False, episode: i
 
 def write_gif(frames: list, path, fps: int = 30, size: int | None = None) -> Path:
     """An animated GIF (Pillow, matplotlib's own dependency) from RGB frames, written atomically."""
-    import io
-
     from PIL import Image
 
     images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
@@ -303,7 +301,6 @@ def write_gif(frames: list, path, fps: int = 30, size: int | None = None) -> Pat
     images[0].save(buf, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    from .rl.runs import atomic_write_bytes
     atomic_write_bytes(path, buf.getvalue())
     return path
 

@@ -18,7 +18,7 @@ from .neuromorphic.loihi import integer_decay as reference_integer_decay
 from .neuromorphic.loihi import map_layer
 from .rl.ppo import gae as reference_gae
 from .snn.coding import EPS, deterministic_spikes
-from .snn.neurons import D_C, D_V, V_TH, WINDOW
+from .snn.neurons import D_C, D_V, V_TH, WINDOW, simulate_lif
 
 SOLUTIONS = Path(__file__).resolve().parents[1] / "notebooks" / "solutions"
 
@@ -89,7 +89,6 @@ def check_lif_step(fn) -> None:
 
 def check_firing_count(fn) -> None:
     """``fn(current, T) -> int``: spikes of one hard-reset LIF neuron driven by a constant current."""
-    from .snn.neurons import simulate_lif
     what = "firing_count"
     for current in np.linspace(0.0, 1.2, 49):
         for T in (1, 5, 15):

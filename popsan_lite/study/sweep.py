@@ -38,14 +38,17 @@ import itertools
 import os
 import re
 import shlex
+import signal
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 from pathlib import Path
 
 from ..rl.config import FIELDS, TrainConfig, UsageError, make_config
 from ..rl.runs import CHECKPOINT, RunFolder, read_progress
+from .report import write_report
 
 SPECS = Path(__file__).resolve().parent / "specs"
 PROG = [sys.executable, "-m", "popsan_lite"]
@@ -229,7 +232,6 @@ def _die_with_parent() -> None:
     sweep never leaves an orphaned trainer holding a run folder's lock."""
     try:
         import ctypes
-        import signal
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
@@ -347,8 +349,6 @@ def sweep(spec_name, out, backend: str = "local", workers: int = 2, threads: int
     summary with every failed run's log tail and the command that reruns it alone."""
     from tqdm.auto import tqdm
 
-    from .report import write_report
-
     spec = load_spec(spec_name)
     root = Path(out)
     RunFolder(root).create()
@@ -374,7 +374,6 @@ def sweep(spec_name, out, backend: str = "local", workers: int = 2, threads: int
                 else f"FAILED {res['name']} (log: {res['log']})")
         (tqdm.write if progress else print)(line, file=sys.stderr)
 
-    import threading
     stop = threading.Event()
 
     def poll():
