@@ -38,13 +38,17 @@ def solution(name: str):
     return getattr(mod, func)
 
 
-def _call(fn, *args, what: str):
+def _call(fn, *args, what: str, returns: str | None = None):
+    """Call the student's ``fn``; ``returns`` names the tuple it must give back, e.g. ``"(c, v, o)"``."""
     try:
-        return fn(*args)
+        got = fn(*args)
     except NotImplementedError:
         raise ExerciseError(f"{what} is not done yet: replace the `raise NotImplementedError` with your code") from None
     except Exception as exc:  # the student's code crashed: say where, in one sentence
         raise ExerciseError(f"{what} raised {type(exc).__name__}: {exc}") from None
+    if returns is not None and (not isinstance(got, tuple) or len(got) != returns.count(",") + 1):
+        raise ExerciseError(f"{what} must return the tuple {returns}, got {type(got).__name__}")
+    return got
 
 
 def _close(got, want, atol=1e-6) -> bool:
@@ -72,10 +76,7 @@ def check_lif_step(fn) -> None:
         want_c = D_C * c + inp
         want_v = D_V * v * (1 - o_prev) + want_c
         want_o = (want_v > V_TH).double()
-        got = _call(fn, c.clone(), v.clone(), o_prev.clone(), inp.clone(), what=what)
-        if not isinstance(got, tuple) or len(got) != 3:
-            raise ExerciseError(f"{what} must return the tuple (c, v, o), got {type(got).__name__}")
-        gc, gv, go = got
+        gc, gv, go = _call(fn, c.clone(), v.clone(), o_prev.clone(), inp.clone(), what=what, returns="(c, v, o)")
         if not _close(gc, want_c):
             raise ExerciseError(f"{what}: the current is wrong; c_t = d_c c_(t-1) + input, with d_c = {D_C}")
         if not _close(gv, D_V * v + want_c) and not _close(gv, want_v):
@@ -125,8 +126,7 @@ def check_bptt_step(fn) -> None:
         z = ((v - V_TH).abs() < WINDOW).double()
         want_gv = z * g_o + D_V * (1 - o) * g_v_next
         want_gc = want_gv + D_C * g_c_next
-        got = _call(fn, g_o, v, o, g_v_next, g_c_next, what=what)
-        gv, gc = got
+        gv, gc = _call(fn, g_o, v, o, g_v_next, g_c_next, what=what, returns="(g_v, g_c)")
         if not _close(gv, want_gv):
             raise ExerciseError(f"{what}: g_v is wrong; g_v_t = z(v_t) g_o_t + d_v (1 - o_t) g_v_(t+1)")
         if _close(gc, g_v_next + D_C * g_c_next) and not _close(gc, want_gc):
@@ -264,8 +264,8 @@ def check_conversion_factors(fn) -> None:
     maxima, g = [2.0, 2.5], 0.5
     want_w = [g * weights[0] * 1.0 / 2.0, g * weights[1] * 2.0 / 2.5]
     want_b = [g * biases[0] / 2.0, g * biases[1] / 2.5]
-    got = _call(fn, [w.clone() for w in weights], [b.clone() for b in biases], list(maxima), g, what=what)
-    gw, gb = got
+    gw, gb = _call(fn, [w.clone() for w in weights], [b.clone() for b in biases], list(maxima), g, what=what,
+                   returns="(weights, biases)")
     if all(_close(a, b) for a, b in zip(gw, [g * w / m for w, m in zip(weights, maxima)])) and not _close(gw[1], want_w[1]):
         raise ExerciseError(f"{what}: the weights also take the previous layer's maximum: W_k g lambda_(k-1) / lambda_k")
     if not all(_close(a, b) for a, b in zip(gw, want_w)):
@@ -352,8 +352,7 @@ def check_weight_mapping(fn) -> None:
     W = np.array([[0.3, -0.15], [0.05, -0.299]])
     b = np.array([0.1, -0.02])
     want = map_layer(W, b, 0.5)
-    got = _call(fn, W.copy(), b.copy(), 0.5, what=what)
-    Wq, bq, thr = (np.asarray(v) for v in got)
+    Wq, bq, thr = (np.asarray(v) for v in _call(fn, W.copy(), b.copy(), 0.5, what=what, returns="(W_q, b_q, threshold)"))
     if np.array_equal(Wq, np.round(W * want.scale)) and not np.array_equal(Wq, want.weight):
         raise ExerciseError(f"{what}: truncate toward zero (np.trunc), do not round: -127.5 becomes -127")
     if not np.array_equal(Wq, want.weight) or not np.array_equal(bq, want.bias):

@@ -56,6 +56,11 @@ def test_solution_passes_and_starter_fails(name, check, capsys):
     (ex.check_kde_at, lambda p, x, h: float(np.mean(np.exp(-((p - x) ** 2).sum(1) / (2 * h * h)))), "normalise each"),
     (ex.check_standard_error, lambda v: float(np.std(v) / np.sqrt(len(v))), "ddof = 1"),
     (ex.check_standard_error, lambda v: float(np.std(v, ddof=1)), "sqrt"),
+    # a function that returns one value where a tuple is due gets the sentence, not an unpacking traceback
+    (ex.check_lif_step, lambda c, v, o, i: c, r"must return the tuple \(c, v, o\), got Tensor"),
+    (ex.check_bptt_step, lambda g_o, v, o, gvn, gcn: g_o, r"must return the tuple \(g_v, g_c\), got Tensor"),
+    (ex.check_conversion_factors, lambda ws, bs, ms, g: ws, r"must return the tuple \(weights, biases\), got list"),
+    (ex.check_weight_mapping, lambda W, b, v: (W, b), r"must return the tuple \(W_q, b_q, threshold\), got tuple"),
 ])
 def test_typical_mistakes_get_their_sentence(check, wrong, message):
     if wrong is None:  # a hard-reset encoder
