@@ -127,6 +127,13 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     add_episodes_option(p, 3)
     add_policy_option(p)
     add_encoder_option(p)
+    p.add_argument("--backend", choices=("opcount", "sanafe"), default="opcount",
+                   help="opcount: operation counts x published per-operation energies (default); sanafe: also "
+                        "SANA-FE's Loihi model (energy by category and chip time per inference; needs the optional, "
+                        'GPL-3 sanafe package: pip install "popsan_lite[sanafe]")')
+    p.add_argument("--inferences", type=int, default=None,
+                   help="with --backend sanafe: how many of the episodes' inferences SANA-FE simulates, evenly "
+                        "spaced (default: all; about 40 ms each for HalfCheetah on one core)")
     p.add_argument("--json", action="store_true", help="print the full report as JSON instead of the table")
 
     p = sub.add_parser("convert", help="DNN-to-SNN conversion of a --actor popmlp run, factor by grid search (JSON)")
@@ -259,7 +266,8 @@ def main(argv=None) -> int:
                                     args.integer_encoder, args.stagger)
                 print(json.dumps(commands.loihi_report(args.run_dir, args.episodes, opts, args.policy, args.encoder), indent=2))
             elif args.command == "energy":
-                report = commands.energy_report(args.run_dir, args.episodes, policy=args.policy, encoder=args.encoder)
+                report = commands.energy_report(args.run_dir, args.episodes, policy=args.policy, encoder=args.encoder,
+                                                backend=args.backend, inferences=args.inferences)
                 print(json.dumps(report, indent=2) if args.json
                       else format_table(report) + "\n\n" + report["what_the_model_can_and_cannot_say"])
             elif args.command == "convert":

@@ -12,6 +12,7 @@ import io
 import os
 import shutil
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -90,15 +91,34 @@ def loihi_report(run_dir, episodes: int = 10, options: loihi.LoihiOptions | None
 
 
 def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str = "best",
-                  encoder: str = "deterministic") -> dict:
-    """Rows in the layout of the paper's Table 2: its measurements, then this package's modelled energies."""
+                  encoder: str = "deterministic", backend: str = "opcount", inferences: int | None = None) -> dict:
+    """Rows in the layout of the paper's Table 2: its measurements, then this package's modelled energies.
+
+    ``backend="sanafe"`` adds SANA-FE's Loihi model (``neuromorphic/sanafe_chip.py``) on the encoder
+    spikes of the same episodes' inferences (``inferences`` of them, evenly spaced; all by default),
+    beside the op-count model on exactly those inferences."""
+    if backend not in BACKENDS:
+        raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if inferences is not None and inferences < 1:
+        raise UsageError(f"--inferences must be at least 1, got {inferences}")
+    if backend == "sanafe":
+        try:
+            from .neuromorphic import sanafe_chip
+            sanafe_chip.require_sanafe()
+        except ImportError as exc:
+            raise UsageError(str(exc)) from None
     pol = load_run(run_dir, policy)
     net, post = deployed_popsan(pol, "energy", encoder)
     cfg, spec = pol.cfg, pol.spec
     sim = loihi.LoihiPopSAN(net, seed=cfg.seed)
+    recorded = []  # the encoder spikes of every inference, for the second model
 
     def act(obs):
-        return post(sim(pol.observe(obs)[0].numpy())[0]).astype(np.float32)
+        s = pol.observe(obs)[0].numpy()
+        x = sim.encode(s[None])
+        if backend == "sanafe":
+            recorded.append(x[:, 0])
+        return post(sim.run(s, spikes=x)["actions"][0]).astype(np.float32)
 
     env = pol.make_env()
     returns = evaluate(act, env, episodes, cfg.seed)
@@ -142,7 +162,40 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
                                                     "popsan_single_observation_path": round(popsan_fast_rate),
                                                     "popsan_single_observation_path_kind": fast_path},
         "what_the_model_can_and_cannot_say": energy.LIMITS,
+        **({"sanafe": sanafe_comparison(net, cfg.seed, np.stack(recorded, axis=1), inferences)}
+           if backend == "sanafe" else {}),
     }
+
+
+BACKENDS = ("opcount", "sanafe")
+
+
+def sanafe_comparison(net, seed: int, spikes: np.ndarray, inferences: int | None = None) -> dict:
+    """SANA-FE's Loihi and the op-count model on the same encoder spikes (T, N, N_in) of N inferences."""
+    from .neuromorphic import sanafe_chip
+    n = spikes.shape[1]
+    pick = np.unique(np.linspace(0, n - 1, min(inferences or n, n)).round().astype(int))
+    x = spikes[:, pick]
+    sim = loihi.LoihiPopSAN(net, seed=seed)  # fresh counters: exactly these inferences
+    ref = sim.run(np.zeros((x.shape[1], net.obs_dim)), spikes=x)
+    chip = sanafe_chip.SanafeLoihi(sim)
+    start = time.perf_counter()
+    trains = chip.run(x)
+    wall = time.perf_counter() - start
+    same = [float((np.moveaxis(tr, 1, 0) == r).mean()) for tr, r in zip(trains, ref["chip_steps"])]
+    per = chip.result.per_inference()
+    opcount = energy.loihi_energy_uj(sim.counters.per_inference())
+    return {"inferences": int(x.shape[1]), "of_inferences": n, "cores_used": chip.cores_used,
+            "spike_agreement_per_layer": [round(v, 6) for v in same],
+            "energy_uJ_per_inference": {k: round(v, 4) for k, v in per["energy_uJ"].items()},
+            "op_count_model_uJ_same_inferences": {k: round(v, 4) for k, v in opcount.items()},
+            "sim_time_us_per_inference": round(per["sim_time_us"], 2),
+            "modelled_inferences_per_s": round(per["modelled_inferences_per_s"], 1),
+            "synaptic_events_per_inference": round(per["synaptic_events"], 1),
+            "op_count_synaptic_ops_per_inference": round(sim.counters.per_inference()["synaptic_ops"], 1),
+            "messages_per_inference": round(per["messages"], 1), "hops_per_inference": round(per["hops"], 1),
+            "post_window_spikes_per_inference": [round(v, 2) for v in per["post_window_spikes"]],
+            "wall_s": round(wall, 1), "note": sanafe_chip.DIFFERENCES}
 
 
 def training_observations(run_dir, normalizer, limit: int = 20_000) -> torch.Tensor:

@@ -149,6 +149,42 @@ def test_operation_counters_hand_case():
     assert old.counters.neuron_updates_active + old.counters.neuron_updates_inactive == T * (n_h + n_out)
 
 
+def strong_single_neuron_net():
+    """1 observation -> 10 inputs that all spike every step (A = 1) -> one hidden neuron with every
+    weight 1 (W_q = 255, threshold trunc(0.5 * 255) = 127, bias 0) -> 10 outputs."""
+    net = PopSAN(1, 1, hidden=(1,))
+    with torch.no_grad():
+        net.encoder.mu.zero_()
+        net.encoder.sigma.fill_(1.0)
+        net.snn.layers[0].fc.weight.fill_(1.0)
+        net.snn.layers[0].fc.bias.zero_()
+        net.snn.layers[1].fc.weight.fill_(1.0)
+        net.snn.layers[1].fc.bias.zero_()
+    return net
+
+
+def test_layers_keep_integrating_after_their_window():
+    # hidden neuron, in weight units: u = 2550, 3825, 4462, 4781, 4940 in its window (chip steps
+    # 1-5), fires every time and resets v to 0; at chip step 6 (after its window, no input, no bias)
+    # u = 2470, v = 0.75 * 0 + 2470 > 127: it fires once more, which nothing reads but the chip sends
+    net = strong_single_neuron_net()
+    sim = LoihiPopSAN(net)
+    out = sim.run(np.zeros((1, 1)))
+    assert out["input"][:, 0].sum(1).tolist() == [10] * 5
+    assert sim.layers[0].weight.tolist() == [[255] * 10] and sim.layers[0].threshold == 127
+    assert out["chip_steps"][0][:, 0, 0].tolist() == [0, 1, 1, 1, 1, 1, 1]
+    assert out["layers"][0][:, 0, 0].tolist() == [1] * 5  # the window the next layer reads
+    c = sim.counters
+    assert c.synaptic_ops == 50 * 1 + 6 * 10  # 50 encoder spikes x 1 synapse, 6 hidden spikes x 10 synapses
+    assert c.spikes == 50 + 6 + 2 * 5  # encoder, hidden layer, and the two bias neurons in their windows
+    assert c.per_layer_spikes == [50, 6, 50]
+    old = LoihiPopSAN(net, count_every_step=False)
+    old_out = old.run(np.zeros((1, 1)))
+    assert old_out["chip_steps"][0][:, 0, 0].tolist() == [0, 1, 1, 1, 1, 1, 0]  # the earlier rule stops the layer
+    assert old.counters.synaptic_ops == 50 + 5 * 10
+    assert np.array_equal(old_out["actions"], out["actions"])  # the actions never see it
+
+
 def test_embedded_encoder_subtracts_its_threshold_as_encoder_c_does():
     """v += a; spike if v > 99; v -= 99 (the reference encoder.c). Against v -= 100: identical at
     T = 5, but 20 of the 101 integer inputs change their spike trains at T = 15 and 51 at T = 25."""

@@ -81,6 +81,16 @@ def format_table(report: dict) -> str:
         lines.append(f"{r['method']:8s} {r['device'] + ' (paper, measured)':58s} {r['inferences_per_s']:8d} {r['uJ_per_inference']:10.2f}")
     for r in report["modelled"]:
         lines.append(f"{r['method']:8s} {r['model'] + ' (modelled)':58s} {'':>8s} {r['uJ_per_inference']:10.3f}")
+    if "sanafe" in report:
+        sf = report["sanafe"]
+        lines.append(f"{'PopSAN':8s} {'SANA-FE Loihi (chip time only; modelled)':58s} "
+                     f"{sf['modelled_inferences_per_s']:8.0f} {sf['energy_uJ_per_inference']['total']:10.3f}")
+        lines.append(f"{'PopSAN':8s} {'op counts x Davies et al. 2018, same inferences (modelled)':58s} {'':>8s} "
+                     f"{sf['op_count_model_uJ_same_inferences']['total']:10.3f}")
+        lines.append(f"SANA-FE on {sf['inferences']} of {sf['of_inferences']} inferences: spikes identical to the "
+                     f"integer simulator in {min(sf['spike_agreement_per_layer']):.2%} of (layer, step, neuron) "
+                     f"entries; by category (uJ): " + ", ".join(f"{k} {v:.3f}" for k, v in
+                                                              sf["energy_uJ_per_inference"].items() if k != "total"))
     rates = report["this_machine_inferences_per_s_1_thread"]
     lines.append(f"this CPU, 1 thread: DNN {rates['dnn_torch']}/s; PopSAN {rates['popsan_single_observation_path']}/s "
                  f"({rates['popsan_single_observation_path_kind']} path), {rates['popsan_torch']}/s (torch, batch of one)")

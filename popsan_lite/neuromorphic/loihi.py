@@ -28,14 +28,18 @@ Operation counts (``Counters``; ``neuromorphic/energy.py`` prices them). Loihi s
 compartment at every chip step of an inference (T + K steps when pipelined): the encoder's relay
 compartments, the bias neurons and every LIF neuron, active (it spiked) or not. A spike costs one
 synaptic operation per synapse it reaches whose quantised weight is not zero (the reference masks
-zero-weight synapses out). ``count_every_step=False`` and ``count_zero_weights=True`` give the
-simpler counts of earlier versions (only each layer's T-step window, every synapse), to show what
-each rule changes.
+zero-weight synapses out). Being serviced, a layer also keeps integrating after its T-step window
+(its bias neuron is silent then): what is left of its current can fire it a few more times before
+the inference ends; nothing reads those spikes, but they are sent and cost synaptic operations, so
+they are simulated and counted too (SANA-FE's chip, ``neuromorphic/sanafe_chip.py``, shows the
+same spikes). ``count_every_step=False`` and ``count_zero_weights=True`` give the simpler counts of
+earlier versions (only each layer's T-step window, every synapse), to show what each rule changes.
 
 Pipelining: on Loihi a spike reaches the next layer one step later. Layer k (1-based) is started
 at chip step k, one step after the layer before; an inference runs T + K steps and the output is
 counted over the shifted window [K, K + T). Each layer then sees exactly the inputs it would see
-without delays, so the pipelined counts equal the undelayed integer run (a test checks it).
+without delays, so the pipelined spikes in every window equal the undelayed integer run (a test
+checks it); ``run(...)["chip_steps"]`` holds every layer's spikes at every chip step.
 
 ``LoihiOptions`` switches every effect off on its own; with all of them off the simulator is the
 float PopSAN (the tests check identical spike trains on representable weights). ``stagger=False``
@@ -186,13 +190,14 @@ class LoihiPopSAN:
         return out
 
     # -- one compartment update --------------------------------------------------------------
-    def _step(self, layer: MappedLayer, state, x: np.ndarray):
+    def _step(self, layer: MappedLayer, state, x: np.ndarray, bias: bool = True):
         u, v = state
+        b = layer.bias if bias else 0  # after its window the layer's bias neuron is silent
         if self.opt.quantize:
-            inp = (x.astype(np.int64) @ layer.weight.T + layer.bias) << MSB_SHIFT
+            inp = (x.astype(np.int64) @ layer.weight.T + b) << MSB_SHIFT
             thr = int(layer.threshold) << MSB_SHIFT
         else:
-            inp, thr = x @ layer.weight.T + layer.bias, layer.threshold
+            inp, thr = x @ layer.weight.T + b, layer.threshold
         exact_ints = self.opt.quantize and self.opt.integer_decay
         u = (integer_decay(u, self.du) if exact_ints else u * self.d_c) + inp
         if self.opt.bit_widths:
@@ -214,15 +219,16 @@ class LoihiPopSAN:
         dtype = np.int64 if (self.opt.quantize and self.opt.integer_decay) else float
         return np.zeros((batch, n), dtype=dtype), np.zeros((batch, n), dtype=dtype)
 
-    def _count(self, k: int, x: np.ndarray, o: np.ndarray) -> None:
-        """Layer k stepped once on input spikes x (B, N_in), emitting o (B, N_k)."""
+    def _count(self, k: int, x: np.ndarray, o: np.ndarray, bias: bool = True) -> None:
+        """Layer k stepped once on input spikes x (B, N_in), emitting o (B, N_k); ``bias``: its bias
+        neuron spiked in this step (inside the layer's window)."""
         c = self.counters
-        c.synaptic_ops += int(x.sum(0) @ self.fan_out[k]) + x.shape[0] * self.bias_fan_out[k]  # inputs, bias neuron
-        c.spikes += x.shape[0]  # the bias neuron's spike
+        c.synaptic_ops += int(x.sum(0) @ self.fan_out[k]) + bias * x.shape[0] * self.bias_fan_out[k]
+        c.spikes += bias * x.shape[0]  # the bias neuron's spike
         fired = int(o.sum())
         c.neuron_updates_active += fired  # the LIF neurons that fired in this step
         if self.count_every_step:
-            c.neuron_updates_active += x.shape[0]  # and the bias neuron, which spikes with its layer
+            c.neuron_updates_active += bias * x.shape[0]  # and the bias neuron, which spikes with its layer
         else:  # the earlier rule: only the stepped layer's own neurons, active or not
             c.neuron_updates_inactive += o.size - fired
         c.per_layer_spikes[k + 1] += fired
@@ -232,16 +238,21 @@ class LoihiPopSAN:
             c.output_spikes += fired  # read out by the host
 
     # -- the chip ------------------------------------------------------------------------
-    def run(self, s) -> dict:
-        """Simulate one inference per observation; returns actions, counts and spike trains."""
+    def run(self, s, spikes: np.ndarray | None = None) -> dict:
+        """Simulate one inference per observation; returns actions, counts and spike trains.
+        ``spikes`` (T, B, N_in), if given, are the encoder's spikes to use instead of encoding ``s``
+        (so that another simulator, e.g. ``neuromorphic/sanafe_chip.py``, can be fed the same)."""
         s = np.asarray(s, dtype=float).reshape(-1, self.obs_dim)
         B, T, K = s.shape[0], self.T, len(self.layers)
-        x_enc = self.encode(s)
+        x_enc = self.encode(s) if spikes is None else np.asarray(spikes, dtype=float)
+        if x_enc.shape != (T, B, self.mu.size):
+            raise ValueError(f"spikes must have shape (T, B, N_in) = {(T, B, self.mu.size)}, got {x_enc.shape}")
         active_before = self.counters.neuron_updates_active
         self.counters.spikes += int(x_enc.sum())
         self.counters.per_layer_spikes[0] += int(x_enc.sum())
         states = [self._zero_state(B, l.bias.size) for l in self.layers]
         trains = [np.zeros((T, B, l.bias.size)) for l in self.layers]
+        chip = [np.zeros((T + K, B, l.bias.size)) for l in self.layers]  # every chip step (with delays)
         if not self.opt.delays:  # spikes reach the next layer in the same step (the GPU model)
             for t in range(T):
                 x = x_enc[t]
@@ -258,15 +269,25 @@ class LoihiPopSAN:
                     # staggered: layer k+1 runs chip steps [k+1, k+1+T); otherwise every step, and
                     # what it emits in the output window [K, K+T) is what counts
                     start = k + 1 if self.opt.stagger else 0
-                    if not self.opt.stagger or start <= tau < start + T:
+                    window = not self.opt.stagger or start <= tau < start + T
+                    if window:
                         states[k], o = self._step(layer, states[k], arriving[k])
                         self._count(k, arriving[k], o)
+                    elif self.count_every_step and tau >= start:
+                        # after its window the chip keeps servicing the layer: what is left of its
+                        # current may still fire it (nothing reads those spikes, but they cost)
+                        states[k], o = self._step(layer, states[k], arriving[k], bias=False)
+                        self._count(k, arriving[k], o, bias=False)
                     else:
                         o = np.zeros((B, layer.bias.size))
                     slot = tau - start if self.opt.stagger else tau - K
                     if 0 <= slot < T:
                         trains[k][slot] = o
+                    chip[k][tau] = o
                     sent.append(o)
+            if self.count_every_step:  # the last step's spikes still reach their synapses (processed as
+                for k in range(1, K):   # they are sent); the next layer would integrate them later
+                    self.counters.synaptic_ops += int(sent[k].sum(0) @ self.fan_out[k])
         c = self.counters
         c.inferences += B
         if self.count_every_step:  # every compartment, every chip step: relays, bias neurons, LIF neurons
@@ -279,7 +300,8 @@ class LoihiPopSAN:
         a = (a * self.dec_w).sum(-1) + self.dec_b  # decoded on the host, full precision
         if self.output == "tanh":
             a = self.act_limit * np.tanh(a)
-        return {"actions": a, "counts": counts, "input": x_enc, "layers": trains}
+        return {"actions": a, "counts": counts, "input": x_enc, "layers": trains,
+                "chip_steps": chip if self.opt.delays else None}
 
     def __call__(self, s) -> np.ndarray:
         return self.run(s)["actions"]
