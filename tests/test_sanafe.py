@@ -88,12 +88,22 @@ def test_placement_changes_only_the_network_terms():
     assert spread.result.energy_j["network"] > one.result.energy_j["network"]
 
 
+def test_the_trimmed_architecture_gives_the_full_ones_results():
+    sim = LoihiPopSAN(trained_like(7, hidden=(48, 40)), seed=7)
+    x = sim.encode(np.random.default_rng(7).normal(size=(3, 5)))
+    trimmed, full = SanafeLoihi(sim), SanafeLoihi(sim, input_units=1024)  # 50 + 3 input units per core, or 1024
+    assert all(np.array_equal(p, q) for p, q in zip(trimmed.run(x), full.run(x)))
+    assert trimmed.result.energy_j == full.result.energy_j and trimmed.result.sim_time_s == full.result.sim_time_s
+
+
 def test_refuses_what_it_cannot_model():
     net = trained_like(0)
     with pytest.raises(ValueError, match="deployed mapping"):
         SanafeLoihi(LoihiPopSAN(net, LoihiOptions(quantize=False)))
     with pytest.raises(ValueError, match="neurons_per_core must be between 1 and 1024"):
         SanafeLoihi(LoihiPopSAN(net), neurons_per_core=0)
+    with pytest.raises(ValueError, match=r"input_units must be at least 53 \(N_in \+ one bias neuron per layer\), got 10"):
+        SanafeLoihi(LoihiPopSAN(net), input_units=10)
     with pytest.raises(ValueError, match=r"spikes must have shape \(T, B, N_in\)"):
         SanafeLoihi(LoihiPopSAN(net)).run(np.zeros((5, 2, 7)))
 

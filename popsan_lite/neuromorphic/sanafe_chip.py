@@ -158,13 +158,14 @@ class SanafeLoihi:
 
     ``run(spikes)`` simulates one inference per observation on encoder spikes (T, B, N_in) (e.g.
     ``sim.encode(s)``) and returns each layer's spike trains over the T + K chip steps; energies,
-    chip time and event counts accumulate in ``self.result``. ``neurons_per_core`` sets how many LIF
+    chip time and event counts accumulate in ``self.result``. ``input_units`` trims the architecture's
+    input units per core (default: as many as needed; 1024 is SANA-FE's whole file). ``neurons_per_core`` sets how many LIF
     neurons share a core (a layer fills cores in order; inputs and bias neurons sit on core 0), which
     changes the network terms: the op-count model cannot see placement, SANA-FE can.
     """
 
     def __init__(self, sim: LoihiPopSAN, neurons_per_core: int = MAX_NEURONS_PER_CORE,
-                 timing_model: str = "detailed"):
+                 timing_model: str = "detailed", input_units: int | None = None):
         sanafe = require_sanafe()
         if not (sim.opt.quantize and sim.opt.integer_decay and sim.opt.delays and sim.opt.stagger):
             raise ValueError("the SANA-FE backend runs the deployed mapping: LoihiOptions with quantize, "
@@ -175,7 +176,10 @@ class SanafeLoihi:
         self.T, self.K = sim.T, len(sim.layers)
         self.n_in = sim.mu.size
         self.sizes = [layer.bias.size for layer in sim.layers]
-        self.arch = loihi_architecture(self.n_in + self.K)
+        needed = self.n_in + self.K  # input units per core: the encoder's neurons and the bias neurons
+        if input_units is not None and input_units < needed:
+            raise ValueError(f"input_units must be at least {needed} (N_in + one bias neuron per layer), got {input_units}")
+        self.arch = loihi_architecture(input_units or needed)
         self.result = SanafeResult(window_spikes=[0] * self.K, post_window_spikes=[0] * self.K)
         net = sanafe.Network()
         known = set(sanafe.model_attributes["leaky_integrate_fire"]) | {"input_decay"}
