@@ -309,3 +309,24 @@ def test_loihi_and_convert_deploy_the_best_policy_by_default(tmp_path, monkeypat
     assert loihi_report(tmp_path / "popsan", episodes=1, policy="final")["policy_step"] == 900
     conv = convert_run(tmp_path / "popmlp", episodes=1, factors=(1.0,))
     assert (conv["policy"], conv["policy_step"]) == ("best", 600)
+
+
+def test_shipped_checkpoints_load_and_retrain_loudly(tmp_path, capsys):
+    from popsan_lite.commands import CHECKPOINTS, SHIPPED, shipped_run
+    from popsan_lite.rl.policy import load_run
+    for name in SHIPPED:  # every shipped folder is there, small, and records what trained it
+        folder = shipped_run(name)
+        assert folder == CHECKPOINTS / name
+        cfg = json.loads((folder / "config.json").read_text())
+        assert cfg["env"] == SHIPPED[name]["env"] and cfg["steps"] == SHIPPED[name]["steps"]
+        assert len(cfg["commit"]) == 40 and cfg["command"].startswith("python -m popsan_lite train")
+        assert sum(f.stat().st_size for f in folder.iterdir()) < 2_000_000
+    pol = load_run(CHECKPOINTS / "hc_td3_popsan")  # the MuJoCo policy the notebooks analyse
+    assert (pol.cfg.env, pol.spec.obs_dim, pol.spec.act_dim, pol.step) == ("HalfCheetah-v5", 17, 6, 80_000)
+    assert pol.mean_return > 5000  # its best evaluation (10 episodes) in the sweep
+    capsys.readouterr()
+    out = shipped_run("hc_td3_popsan", retrain=True, smoke=True, out_root=tmp_path)
+    assert "WARNING: RETRAIN is set: training hc_td3_popsan again" in capsys.readouterr().err
+    assert load_run(out).cfg.env == "HalfCheetah-v5" and out == tmp_path / "hc_td3_popsan"
+    with pytest.raises(UsageError, match="no shipped checkpoint named 'nope'; the shipped ones are ip_td3_popsan"):
+        shipped_run("nope")
