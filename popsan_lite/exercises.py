@@ -232,6 +232,27 @@ def check_squashed_log_prob(fn) -> None:
     _ok(what)
 
 
+def check_soft_q_target(fn) -> None:
+    """``fn(r, d, q1_targ, q2_targ, logp_next, alpha, gamma) -> y``: SAC's soft target
+    y = r + gamma (1 - d) (min(Q1', Q2') - alpha log pi(a'|s')) (``rl/sac.py``, compute_target)."""
+    what = "soft_q_target"
+    g = torch.Generator().manual_seed(15)
+    r, q1, q2, logp = (torch.randn(8, generator=g, dtype=torch.float64) for _ in range(4))
+    d = torch.tensor([0, 0, 1, 0, 0, 1, 0, 0], dtype=torch.float64)
+    alpha, gamma = 0.2, 0.99
+    want = r + gamma * (1 - d) * (torch.minimum(q1, q2) - alpha * logp)
+    got = _call(fn, r.clone(), d.clone(), q1.clone(), q2.clone(), logp.clone(), alpha, gamma, what=what)
+    if _close(got, r + gamma * (1 - d) * torch.minimum(q1, q2)):
+        raise ExerciseError(f"{what}: that is TD3's target; the soft target also subtracts alpha log pi(a'|s')")
+    if _close(got, r + gamma * (1 - d) * (torch.minimum(q1, q2) + alpha * logp)):
+        raise ExerciseError(f"{what}: the entropy bonus is -alpha log pi(a'|s'): subtract it, do not add it")
+    if _close(got, r + gamma * (1 - d) * (torch.maximum(q1, q2) - alpha * logp)):
+        raise ExerciseError(f"{what}: use the min of the two target critics, as TD3 does")
+    if not _close(got, want):
+        raise ExerciseError(f"{what}: y = r + gamma (1 - d) (min(Q1', Q2') - alpha log pi(a'|s'))")
+    _ok(what)
+
+
 # -- notebook 06 ---------------------------------------------------------------------------------
 def check_gae(fn) -> None:
     """``fn(rew, val, next_val, ended, gamma, lam) -> advantages`` over (steps, envs), where
@@ -250,6 +271,31 @@ def check_gae(fn) -> None:
         raise ExerciseError(f"{what}: the advantage chain must be cut where an episode ended: (1 - ended_t)")
     if not _close(got, want, atol=1e-5):
         raise ExerciseError(f"{what}: delta_t = r_t + gamma next_val_t - val_t; A_t = delta_t + gamma lam (1 - ended_t) A_(t+1), from the last step back")
+    _ok(what)
+
+
+def check_clipped_surrogate(fn) -> None:
+    """``fn(logp, logp_old, adv, clip) -> loss``: PPO's clipped surrogate as a loss to minimise,
+    -mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A)), rho = exp(logp - logp_old) (``rl/ppo.py``)."""
+    what = "clipped_surrogate"
+    g = torch.Generator().manual_seed(16)
+    logp_old = torch.randn(32, generator=g, dtype=torch.float64) - 1.0
+    logp = logp_old + 0.5 * torch.randn(32, generator=g, dtype=torch.float64)  # ratios well outside [0.8, 1.2]
+    adv = torch.randn(32, generator=g, dtype=torch.float64)
+    eps = 0.2
+    rho = torch.exp(logp - logp_old)
+    want = -torch.min(rho * adv, rho.clamp(1 - eps, 1 + eps) * adv).mean()
+    got = _call(fn, logp.clone(), logp_old.clone(), adv.clone(), eps, what=what)
+    if torch.as_tensor(got).numel() != 1:
+        raise ExerciseError(f"{what} must return one number: the mean over the minibatch")
+    if _close(got, -want):
+        raise ExerciseError(f"{what}: the optimiser minimises, so return minus the mean of the surrogate")
+    if _close(got, -(rho.clamp(1 - eps, 1 + eps) * adv).mean()):
+        raise ExerciseError(f"{what}: take the min of the unclipped and the clipped term, so the clip only ever removes incentive")
+    if _close(got, -(rho * adv).mean()):
+        raise ExerciseError(f"{what}: clip the ratio to [1 - eps, 1 + eps] in the second term")
+    if not _close(got, want):
+        raise ExerciseError(f"{what}: rho = exp(logp - logp_old); -mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A))")
     _ok(what)
 
 
@@ -275,6 +321,26 @@ def check_conversion_factors(fn) -> None:
     _ok(what)
 
 
+def check_ratesan_probabilities(fn) -> None:
+    """``fn(s) -> p`` (B, 2 obs_dim): RateSAN's input firing probabilities, s / 3 clipped to [-1, 1]
+    and split by sign, interleaved [pos_0, neg_0, pos_1, neg_1, ...] (``snn/ratesan.py``)."""
+    from .snn.ratesan import RateSAN
+    what = "ratesan_probabilities"
+    s = torch.tensor([[1.5, -0.3, 4.0], [-6.0, 0.0, 2.4]], dtype=torch.float64)
+    want = RateSAN.firing_probabilities(s)
+    got = _call(fn, s.clone(), what=what)
+    if tuple(torch.as_tensor(got).shape) != (2, 6):
+        raise ExerciseError(f"{what} must return (B, 2 obs_dim) = (2, 6): one positive and one negative neuron per dimension")
+    x = (s / 3).clamp(-1, 1)
+    if _close(got, torch.cat([x.clamp(min=0), (-x).clamp(min=0)], dim=1)):
+        raise ExerciseError(f"{what}: interleave the pairs, [pos_0, neg_0, pos_1, neg_1, ...], not all positives first")
+    if _close(got, torch.stack([(s / 3).clamp(min=0), (-s / 3).clamp(min=0)], -1).flatten(1)):
+        raise ExerciseError(f"{what}: clip s / 3 to [-1, 1] first: a probability cannot exceed 1")
+    if not _close(got, want):
+        raise ExerciseError(f"{what}: p_(2i) = max(s_i / 3, 0), p_(2i+1) = max(-s_i / 3, 0), with s / 3 clipped to [-1, 1]")
+    _ok(what)
+
+
 # -- notebook 08 ---------------------------------------------------------------------------------
 def check_l2_separation(fn) -> None:
     """``fn(encodings) -> float``: the mean L2 distance over all pairs of rows (paper Sec. 3.3)."""
@@ -289,6 +355,28 @@ def check_l2_separation(fn) -> None:
         raise ExerciseError(f"{what}: use the L2 distance itself, not its square")
     if abs(float(got) - want) > 1e-9:
         raise ExerciseError(f"{what}: the mean over all pairs i < j of ||e_i - e_j||_2")
+    _ok(what)
+
+
+def check_population_decoder(fn) -> None:
+    """``fn(counts, T, weight, bias) -> actions``: paper eq. 5, fr = counts / T over (B, act_dim * pop),
+    a_j = sum_k w_jk fr_jk + b_j (``snn/coding.py``, PopDecoder)."""
+    what = "population_decoder"
+    rng = np.random.default_rng(18)
+    T, act_dim, pop = 5, 3, 4
+    counts = torch.as_tensor(rng.integers(0, T + 1, size=(6, act_dim * pop)), dtype=torch.float64)
+    weight = torch.as_tensor(rng.normal(size=(act_dim, pop)))
+    bias = torch.as_tensor(rng.normal(size=act_dim))
+    want = ((counts / T).view(6, act_dim, pop) * weight).sum(-1) + bias
+    got = _call(fn, counts.clone(), T, weight.clone(), bias.clone(), what=what)
+    if tuple(torch.as_tensor(got).shape) != (6, act_dim):
+        raise ExerciseError(f"{what} must return (B, act_dim) = (6, 3): one action per population")
+    if _close(got, (counts.view(6, act_dim, pop) * weight).sum(-1) + bias):
+        raise ExerciseError(f"{what}: decode firing rates, not counts: divide the counts by T")
+    if _close(got, ((counts / T).view(6, act_dim, pop) * weight).sum(-1)):
+        raise ExerciseError(f"{what}: add each action's bias b_j")
+    if not _close(got, want):
+        raise ExerciseError(f"{what}: a_j = sum_k w_jk (counts_jk / T) + b_j, population j holding neurons j*pop .. (j+1)*pop - 1")
     _ok(what)
 
 
@@ -310,6 +398,26 @@ def check_kde_at(fn) -> None:
     _ok(what)
 
 
+def check_standardise(fn) -> None:
+    """``fn(points, min_scale) -> scaled``: each column of (n, 2) minus its mean, divided by its
+    standard deviation floored at ``min_scale`` (``study/analysis.py``, receptive_fields)."""
+    what = "standardise"
+    rng = np.random.default_rng(19)
+    pts = np.column_stack([np.full(30, 0.4), rng.normal(size=30)])  # a neuron that always fires at 0.4
+    pts[:5, 0] = 0.6  # ... almost always: std 0.07, below the floor
+    want = (pts - pts.mean(0)) / np.maximum(pts.std(0), 0.1)
+    got = np.asarray(_call(fn, pts.copy(), 0.1, what=what), dtype=float)
+    if got.shape != pts.shape:
+        raise ExerciseError(f"{what} must return an array shaped like points, (30, 2)")
+    if np.allclose(got, (pts - pts.mean(0)) / pts.std(0)):
+        raise ExerciseError(f"{what}: floor the standard deviation at min_scale, or a nearly constant rate is blown up")
+    if np.allclose(got, (pts - pts.mean(0)) / np.maximum(pts.std(0, ddof=1), 0.1)):
+        raise ExerciseError(f"{what}: use the population standard deviation (ddof = 0), as the library does")
+    if not np.allclose(got, want):
+        raise ExerciseError(f"{what}: (points - mean) / max(std, min_scale), column by column")
+    _ok(what)
+
+
 # -- notebook 12 ---------------------------------------------------------------------------------
 def check_standard_error(fn) -> None:
     """``fn(values) -> float``: the standard error of the mean of per-seed results (sample std,
@@ -325,6 +433,24 @@ def check_standard_error(fn) -> None:
             raise ExerciseError(f"{what}: divide the standard deviation by sqrt(number of seeds)")
         if abs(got - want) > 1e-9:
             raise ExerciseError(f"{what}: std(values, ddof=1) / sqrt(len(values))")
+    _ok(what)
+
+
+def check_welch_t(fn) -> None:
+    """``fn(a, b) -> t``: Welch's t statistic of two sets of per-seed results,
+    (mean(a) - mean(b)) / sqrt(var(a) / n_a + var(b) / n_b) with sample variances (ddof = 1)."""
+    what = "welch_t"
+    for a, b in (([5326.0, 4975.0, 4800.0], [3100.0, 4200.0, 2500.0]), ([1.0, 2.0, 4.0, 8.0], [3.0, 3.5]),
+                 ([10.0, 11.0], [12.0, 9.0, 13.0, 14.0, 8.0])):
+        x, y = np.array(a), np.array(b)
+        want = float((x.mean() - y.mean()) / np.sqrt(x.var(ddof=1) / x.size + y.var(ddof=1) / y.size))
+        got = float(_call(fn, list(a), list(b), what=what))
+        if abs(got + want) < 1e-9 and abs(want) > 1e-9:
+            raise ExerciseError(f"{what}: mean(a) - mean(b), in that order")
+        if abs(got - float((x.mean() - y.mean()) / np.sqrt(x.var() / x.size + y.var() / y.size))) < 1e-9:
+            raise ExerciseError(f"{what}: use the sample variances (ddof = 1)")
+        if abs(got - want) > 1e-9:
+            raise ExerciseError(f"{what}: (mean(a) - mean(b)) / sqrt(var(a) / n_a + var(b) / n_b), var with ddof = 1")
     _ok(what)
 
 
@@ -379,6 +505,23 @@ def check_synaptic_ops(fn) -> None:
         raise ExerciseError(f"{what}: sum over spikes of the number of non-zero weights in that input's column")
     _ok(what)
 
+def check_compartment_updates(fn) -> None:
+    """``fn(n_in, sizes, T) -> int``: compartment updates of one pipelined Loihi inference: every
+    compartment (n_in relays, one bias neuron per layer, every LIF neuron) at each of T + K chip steps."""
+    what = "compartment_updates"
+    for n_in, sizes, T in ((170, (256, 256, 60), 5), (10, (3, 10), 5), (40, (64, 10), 8)):
+        K = len(sizes)
+        want = (T + K) * (n_in + K + sum(sizes))
+        got = int(_call(fn, n_in, tuple(sizes), T, what=what))
+        if got == T * (n_in + K + sum(sizes)) and got != want:
+            raise ExerciseError(f"{what}: the pipelined chip runs T + K steps, one more per layer, not T")
+        if got == (T + K) * sum(sizes) and got != want:
+            raise ExerciseError(f"{what}: count the encoder's relay compartments and the bias neurons too")
+        if got != want:
+            raise ExerciseError(f"{what}: (T + K) x (n_in + K + sum(sizes)), K = number of layers")
+    _ok(what)
+
+
 
 CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count,
             "02.pseudo_gradient": check_pseudo_gradient, "02.bptt_step": check_bptt_step,
@@ -387,7 +530,11 @@ CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count
             "05.squashed_log_prob": check_squashed_log_prob, "06.gae": check_gae,
             "07.conversion_factors": check_conversion_factors, "08.l2_separation": check_l2_separation,
             "10.integer_decay": check_integer_decay, "10.weight_mapping": check_weight_mapping,
-            "11.synaptic_ops": check_synaptic_ops, "09.kde_at": check_kde_at, "12.standard_error": check_standard_error}
+            "11.synaptic_ops": check_synaptic_ops, "09.kde_at": check_kde_at, "12.standard_error": check_standard_error,
+            "05.soft_q_target": check_soft_q_target, "06.clipped_surrogate": check_clipped_surrogate,
+            "07.ratesan_probabilities": check_ratesan_probabilities, "08.population_decoder": check_population_decoder,
+            "09.standardise": check_standardise, "11.compartment_updates": check_compartment_updates,
+            "12.welch_t": check_welch_t}
 
 
 def exercise(name: str, fn, smoke: bool = False) -> bool:

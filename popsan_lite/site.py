@@ -66,6 +66,8 @@ def stage(src: Path, executed: Path) -> None:
     (src / "notebooks").mkdir()
     for nb in sorted(executed.glob("[0-9][0-9]_*.ipynb")):
         shutil.copy(nb, src / "notebooks" / nb.name)
+    solution_pages = write_solution_pages(src / "solutions")
+    index = index.replace("course\n```", "course\n" + "\n".join(solution_pages) + "\n```", 1)
     results = NOTEBOOKS / "results"
     pages = []
     if results.is_dir():
@@ -81,6 +83,27 @@ def stage(src: Path, executed: Path) -> None:
     (src / "index.md").write_text(index.replace("```{include} ../README.md", "```{include} README.md"))
     mathjax = Path(jupyter_server_mathjax.__file__).parent / "static"
     shutil.copytree(mathjax, src / "_static" / "mathjax")
+
+
+def write_solution_pages(dest: Path) -> list[str]:
+    """One page per ``notebooks/solutions/nbNN.py``, apart from the notebooks (students try first),
+    with the exercises' code; returns the pages' toctree entries."""
+    import json
+    dest.mkdir(parents=True)
+    entries = []
+    for path in sorted((NOTEBOOKS / "solutions").glob("nb[0-9][0-9].py")):
+        num = path.stem[2:]
+        nb = next(NOTEBOOKS.glob(f"{num}_*.ipynb"))
+        title = "".join(json.loads(nb.read_text())["cells"][0]["source"]).splitlines()[0].lstrip("# ").strip()
+        functions = [line[4:line.index("(")] for line in path.read_text().splitlines() if line.startswith("def ")]
+        (dest / f"{path.stem}.md").write_text(
+            f"# Solutions: {title}\n\n"
+            f"The reference solutions of [notebook {num}](../notebooks/{nb.stem}.ipynb)'s coding exercises "
+            f"({', '.join(f'`{f}`' for f in functions)}), from `notebooks/solutions/{path.name}`. Try each exercise "
+            "first: the checker under it says in one sentence what is wrong.\n\n"
+            f"```python\n{path.read_text().rstrip()}\n```\n")
+        entries.append(f"solutions/{path.stem}")
+    return entries
 
 
 def build_site(out, smoke: bool = False, executed=None, timeout: int = 1800) -> dict:

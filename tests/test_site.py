@@ -76,6 +76,12 @@ def test_the_site_has_every_notebook_and_the_course_guide(site):
     assert "index.html" in names and "course.html" in names
     for nb in sorted((REPO / "notebooks").glob("[0-9][0-9]_*.ipynb")):
         assert f"notebooks/{nb.stem}.html" in names, nb.stem
+    for sol in sorted((REPO / "notebooks" / "solutions").glob("nb*.py")):  # solutions on pages of their own
+        assert f"solutions/{sol.stem}.html" in names, sol.stem
+    sol = (root / "solutions" / "nb05.html").read_text()
+    assert "soft_q_target" in sol and "squashed_log_prob" in sol and "05_popsan_sac.html" in sol
+    student = (root / "notebooks" / "05_popsan_sac.html").read_text()
+    assert "torch.minimum(q1_targ, q2_targ) - alpha * logp_next" not in student  # never in the student's notebook
     assert (root / "_static" / "mathjax" / "MathJax.js").exists()  # maths needs no network
 
 

@@ -7,3 +7,7 @@ import torch
 def squashed_log_prob(u, mu, log_std):
     gauss = -0.5 * ((u - mu) / log_std.exp()) ** 2 - log_std - 0.5 * math.log(2 * math.pi)
     return (gauss - torch.log(1 - torch.tanh(u) ** 2)).sum(-1)  # the change of variables a = tanh(u)
+
+
+def soft_q_target(r, d, q1_targ, q2_targ, logp_next, alpha, gamma):
+    return r + gamma * (1 - d) * (torch.minimum(q1_targ, q2_targ) - alpha * logp_next)

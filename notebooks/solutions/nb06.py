@@ -9,3 +9,8 @@ def gae(rew, val, next_val, ended, gamma, lam):
         running = delta + gamma * lam * (1 - ended[t]) * running  # the chain is cut at every episode end
         adv[t] = running
     return adv
+
+
+def clipped_surrogate(logp, logp_old, adv, clip):
+    ratio = torch.exp(logp - logp_old)
+    return -torch.min(ratio * adv, ratio.clamp(1 - clip, 1 + clip) * adv).mean()

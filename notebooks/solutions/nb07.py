@@ -1,4 +1,5 @@
 """Solutions, notebook 07."""
+import torch
 
 
 def conversion_factors(weights, biases, maxima, g):
@@ -8,3 +9,8 @@ def conversion_factors(weights, biases, maxima, g):
         new_b.append(g * b / lam)  # bias factor: max of this layer
         lam_prev = lam
     return new_w, new_b
+
+
+def ratesan_probabilities(s):
+    x = (s / 3).clamp(-1, 1)
+    return torch.stack([x.clamp(min=0), (-x).clamp(min=0)], dim=-1).flatten(1)  # [pos_0, neg_0, pos_1, ...]
