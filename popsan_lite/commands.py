@@ -99,6 +99,8 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
     beside the op-count model on exactly those inferences."""
     if backend not in BACKENDS:
         raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if inferences is not None and backend != "sanafe":
+        raise UsageError("--inferences sets how many inferences SANA-FE simulates; add --backend sanafe, or leave it out")
     if inferences is not None and inferences < 1:
         raise UsageError(f"--inferences must be at least 1, got {inferences}")
     if backend == "sanafe":

@@ -289,3 +289,15 @@ def test_loihi_command_deploys_a_probabilistic_run_with_the_deterministic_encode
     assert json.loads((tmp_path / "run" / "loihi.json").read_text())["encoder"] == "deterministic"
     assert main(["loihi", str(tmp_path / "run"), "--episodes", "1", "--encoder", "probabilistic"]) == 0
     assert json.loads(capsys.readouterr().out)["encoder"] == "probabilistic"
+
+
+def test_energy_backend_sanafe_without_the_extra_says_how_to_install_it(monkeypatch, capsys):
+    import sys
+
+    from popsan_lite.cli import main
+    from popsan_lite.commands import CHECKPOINTS
+    monkeypatch.setitem(sys.modules, "sanafe", None)  # as if the optional package were not installed
+    assert main(["energy", str(CHECKPOINTS / "ip_td3_popsan"), "--backend", "sanafe"]) == 2
+    err = capsys.readouterr().err
+    assert 'the SANA-FE backend needs the optional sanafe package (GPL-3): pip install "popsan_lite[sanafe]"' in err
+    assert "Traceback" not in err

@@ -128,3 +128,5 @@ def test_energy_command_with_the_sanafe_backend(tmp_path, capsys):
     assert "SANA-FE Loihi" in capsys.readouterr().out
     assert main(["energy", str(tmp_path / "run"), "--backend", "sanafe", "--inferences", "0"]) == 2
     assert "--inferences must be at least 1, got 0" in capsys.readouterr().err
+    assert main(["energy", str(tmp_path / "run"), "--inferences", "5"]) == 2
+    assert "--inferences sets how many inferences SANA-FE simulates; add --backend sanafe" in capsys.readouterr().err
