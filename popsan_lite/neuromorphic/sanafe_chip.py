@@ -66,9 +66,6 @@ DIFFERENCES = ("Both models count the same spikes (SANA-FE's spike trains equal 
                "depend on the placement (one layer per core here), and charges nothing to the encoder's "
                "input units. Its chip time excludes the host and the embedded-core encoder, which the "
                "paper's measured 226 inferences/s include.")
-# leaky_integrate_fire attributes this module sets; input_decay is read by SANA-FE's Loihi soma but
-# missing from its registered list (sanafe 2.2.9), so it is allowed here by name
-LIF_ATTRIBUTES = ("threshold", "leak_decay", "input_decay", "reset_mode", "reset")
 MAX_NEURONS_PER_CORE = 1024  # the Loihi architecture's max_neurons_supported
 
 
@@ -150,6 +147,7 @@ class SanafeResult:
                 "sim_time_us": self.sim_time_s / n * 1e6,
                 "modelled_inferences_per_s": n / self.sim_time_s if self.sim_time_s else float("nan"),
                 "synaptic_events": self.synaptic_events / n, "messages": self.messages / n, "hops": self.hops / n,
+                "window_spikes": [s / n for s in self.window_spikes],
                 "post_window_spikes": [s / n for s in self.post_window_spikes]}
 
 
@@ -158,10 +156,11 @@ class SanafeLoihi:
 
     ``run(spikes)`` simulates one inference per observation on encoder spikes (T, B, N_in) (e.g.
     ``sim.encode(s)``) and returns each layer's spike trains over the T + K chip steps; energies,
-    chip time and event counts accumulate in ``self.result``. ``input_units`` trims the architecture's
-    input units per core (default: as many as needed; 1024 is SANA-FE's whole file). ``neurons_per_core`` sets how many LIF
-    neurons share a core (a layer fills cores in order; inputs and bias neurons sit on core 0), which
-    changes the network terms: the op-count model cannot see placement, SANA-FE can.
+    chip time and event counts accumulate in ``self.result``. ``input_units`` trims the
+    architecture's input units per core (default: as many as needed; 1024 is SANA-FE's whole file).
+    ``neurons_per_core`` sets how many LIF neurons share a core (a layer fills cores in order;
+    inputs and bias neurons sit on core 0), which changes the network terms: the op-count model
+    cannot see placement, SANA-FE can.
     """
 
     def __init__(self, sim: LoihiPopSAN, neurons_per_core: int = MAX_NEURONS_PER_CORE,
@@ -178,10 +177,12 @@ class SanafeLoihi:
         self.sizes = [layer.bias.size for layer in sim.layers]
         needed = self.n_in + self.K  # input units per core: the encoder's neurons and the bias neurons
         if input_units is not None and input_units < needed:
-            raise ValueError(f"input_units must be at least {needed} (N_in + one bias neuron per layer), got {input_units}")
+            raise ValueError(f"input_units must be at least {needed} (N_in + one bias neuron per layer), "
+                             f"got {input_units}")
         self.arch = loihi_architecture(input_units or needed)
         self.result = SanafeResult(window_spikes=[0] * self.K, post_window_spikes=[0] * self.K)
         net = sanafe.Network()
+        # input_decay is read by SANA-FE's Loihi soma but missing from its registered attributes (2.2.9)
         known = set(sanafe.model_attributes["leaky_integrate_fire"]) | {"input_decay"}
         inputs = net.create_neuron_group("in", self.n_in, {})
         bias = net.create_neuron_group("bias", self.K, {})
@@ -192,8 +193,8 @@ class SanafeLoihi:
             unknown = set(attrs) - known
             if unknown:  # SANA-FE would ignore them silently
                 raise RuntimeError(f"SANA-FE's leaky_integrate_fire does not know {sorted(unknown)}")
-            layers.append(net.create_neuron_group(f"layer{k + 1}", self.sizes[k], attrs, soma_hw_name="loihi_lif", log_spikes=True,
-                                                  default_synapse_hw_name="loihi_dense_synapse"))
+            layers.append(net.create_neuron_group(f"layer{k + 1}", self.sizes[k], attrs, soma_hw_name="loihi_lif",
+                                                  default_synapse_hw_name="loihi_dense_synapse", log_spikes=True))
         # synapses: one per non-zero quantised weight (the reference masks zero weights out)
         sources = [inputs] + layers[:-1]
         for k, layer in enumerate(sim.layers):
