@@ -2,7 +2,7 @@
 
 A static HTML site built with Sphinx and myst-nb (the ``site`` extra): the README as home page,
 the notebooks in reading order with their figures and videos, executed at teaching budgets (or
-at smoke budgets, ``--smoke``: minutes instead of most of an hour), the course guide
+at smoke budgets, ``--smoke``: a few minutes instead of about 25), the course guide
 (``notebooks/course.md``) and the results committed in ``notebooks/results/``. Its Sphinx
 configuration lives in ``notebooks/site/``; maths is typeset by a MathJax 2 copy served with the
 site, so reading it needs no network. The notebooks are executed here (nbclient, a fresh kernel
@@ -97,8 +97,8 @@ def write_solution_pages(dest: Path) -> list[str]:
         title = "".join(json.loads(nb.read_text())["cells"][0]["source"]).splitlines()[0].lstrip("# ").strip()
         functions = [line[4:line.index("(")] for line in path.read_text().splitlines() if line.startswith("def ")]
         (dest / f"{path.stem}.md").write_text(
-            f"# Solutions: {title}\n\n"
-            f"The reference solutions of [notebook {num}](../notebooks/{nb.stem}.ipynb)'s coding exercises "
+            f"# Solutions, notebook {num}\n\n"
+            f"The reference solutions of the coding exercises of [{title}](../notebooks/{nb.stem}.ipynb) "
             f"({', '.join(f'`{f}`' for f in functions)}), from `notebooks/solutions/{path.name}`. Try each exercise "
             "first: the checker under it says in one sentence what is wrong.\n\n"
             f"```python\n{path.read_text().rstrip()}\n```\n")
