@@ -153,8 +153,17 @@ def test_report_aggregation_exact_maxima_std_and_missing_cells(tmp_path):
     assert by_method["TD3 PopSAN"]["Hopper-v5 paper (-v3)"] == "3599 (σ 68)"
     assert by_method["TD3 deep actor"]["HalfCheetah-v5 max of mean"] == ""  # a missing cell stays empty
     assert by_method["TD3 PopSAN"]["HalfCheetah-v5 max of mean"] == "1000.0 (σ 0.0)"
+    cfg_a = json.loads((tmp_path / "a" / "config.json").read_text())
+    (tmp_path / "a" / "config.json").write_text(json.dumps({**cfg_a, "commit": "ab" * 20, "command": "python -m x"}))
     out = write_report(tmp_path, tmp_path / "report")
-    assert (tmp_path / "report" / "table1.md").read_text().startswith("| method |")
+    md = (tmp_path / "report" / "table1.md").read_text()
+    assert md.startswith("| method |")
+    assert md.rstrip().endswith(f"Made from 5 run folders under `{tmp_path.name}` (each listed in `runs.csv` with the "
+                                f"command that trained it), trained at commits `{'ab' * 20}`, `unrecorded`.")
+    listed = list(csv.DictReader(open(tmp_path / "report" / "runs.csv")))
+    assert [r["run"] for r in listed] == ["a", "b", "c", "d", "e"]
+    assert (listed[0]["commit"], listed[0]["command"], listed[0]["best_return"], listed[0]["steps"]) == \
+        ("ab" * 20, "python -m x", "300.0", "30")
     assert len(out["figures"]) == 2  # td3 on Hopper, td3 on HalfCheetah
 
 

@@ -90,10 +90,12 @@ def find_runs(root) -> list[dict]:
         prog = cfg_path.parent / "progress.csv"
         if not prog.exists():
             continue
-        cfg = TrainConfig.from_dict(json.loads(cfg_path.read_text()))
+        raw = json.loads(cfg_path.read_text())
+        cfg = TrainConfig.from_dict(raw)
         rows = read_progress(prog)
         if rows:
-            runs.append({"dir": cfg_path.parent, "cfg": cfg, "rows": rows})
+            runs.append({"dir": cfg_path.parent, "cfg": cfg, "rows": rows,
+                         "commit": raw.get("commit") or "", "command": raw.get("command") or ""})
     return runs
 
 
@@ -214,6 +216,14 @@ NOTE = ("\n\n(a) *max of mean*: the maximum over evaluation steps of the across-
         "gym -v3.\n")
 
 
+def provenance(runs: list[dict], root) -> str:
+    """The table's last lines: how many run folders, and the commit(s) that trained them."""
+    commits = sorted({r["commit"] or "unrecorded" for r in runs})
+    return (f"\nMade from {len(runs)} run folders under `{Path(root).name}` (each listed in `runs.csv` with "
+            f"the command that trained it), trained at commit{'s' if len(commits) > 1 else ''} "
+            + ", ".join(f"`{c}`" for c in commits) + ".\n")
+
+
 def smooth(y: np.ndarray, window: int = 3) -> np.ndarray:
     """Centred moving average (shorter at the ends)."""
     if window <= 1 or len(y) < 3:
@@ -238,7 +248,15 @@ def write_report(root, out, window: int = 3) -> dict:
     atomic_write_bytes(out / "table1.csv", buf.getvalue().encode())
     md = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     md += ["| " + " | ".join(r[c] for c in columns) + " |" for r in rows]
-    atomic_write_bytes(out / "table1.md", ("\n".join(md) + NOTE).encode())
+    atomic_write_bytes(out / "table1.md", ("\n".join(md) + NOTE + provenance(runs, root)).encode())
+    buf = io.StringIO()  # every run folder the table is made of, and what trained it
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["run", "algo", "actor", "env", "seed", "steps", "best_return", "commit", "command"])
+    for r in runs:
+        best = max(row["mean_return"] for row in r["rows"])
+        writer.writerow([r["dir"].relative_to(root).as_posix(), r["cfg"].algo, r["cfg"].actor, r["cfg"].env,
+                         r["cfg"].seed, int(r["rows"][-1]["step"]), f"{best:.1f}", r["commit"], r["command"]])
+    atomic_write_bytes(out / "runs.csv", buf.getvalue().encode())
     agg = aggregate(runs)
     figures = []
     for algo, env in sorted({(k[0], k[2]) for k in agg}):
