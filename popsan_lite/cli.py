@@ -17,6 +17,7 @@ import typing
 from pathlib import Path
 
 from .rl.config import FIELDS, PRESETS, TrainConfig, UsageError, flag, make_config
+from .neuromorphic.energy import BACKENDS as ENERGY_BACKENDS
 from .rl.policy import POLICIES
 
 PROG = "python -m popsan_lite"
@@ -127,7 +128,7 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     add_episodes_option(p, 3)
     add_policy_option(p)
     add_encoder_option(p)
-    p.add_argument("--backend", choices=("opcount", "sanafe"), default="opcount",
+    p.add_argument("--backend", choices=ENERGY_BACKENDS, default="opcount",
                    help="opcount: operation counts x published per-operation energies (default); sanafe: also "
                         "SANA-FE's Loihi model (energy by category and chip time per inference; needs the optional, "
                         'GPL-3 sanafe package: pip install "popsan_lite[sanafe]")')

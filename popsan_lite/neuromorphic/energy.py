@@ -20,6 +20,8 @@ measured, whole-system figures of the paper's Table 2.
 """
 from __future__ import annotations
 
+BACKENDS = ("opcount", "sanafe")  # `energy --backend`: this module's op-count model, or also sanafe_chip.py
+
 LOIHI_PJ = {"synaptic_op": 23.6, "neuron_update_active": 81.0, "neuron_update_inactive": 52.0,
             "spike_in_tile": 1.7, "tile_hop": 3.5}
 # fp32 arithmetic: Horowitz 2014 (45 nm); 32-bit memory reads: Han et al. 2015, Table 1 (from Horowitz's 64-bit figures)

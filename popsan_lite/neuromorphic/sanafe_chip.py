@@ -231,8 +231,7 @@ class SanafeLoihi:
             self.chip.load(net)
         self._inputs = self.chip.mapped_neuron_groups["in"]
         self._bias = self.chip.mapped_neuron_groups["bias"]
-        # neuron ids in the spike trace -> (layer, index)
-        self._names = {f"layer{k + 1}": k for k in range(self.K)}
+        self._names = {f"layer{k + 1}": k for k in range(self.K)}  # spike trace group -> layer
 
     def _one(self, x: np.ndarray) -> list:
         """One inference on encoder spikes x (T, N_in); returns each layer's (T + K, n_k) spikes."""
@@ -247,11 +246,10 @@ class SanafeLoihi:
         self.chip.reset()
         trains = [np.zeros((steps, n)) for n in self.sizes]
         for t, fired in enumerate(r["spike_trace"]):
-            for neuron in fired:
-                group, idx = str(neuron).split(".")
-                k = self._names.get(group)
+            for neuron in fired:  # NeuronAddress: group name and index in the group
+                k = self._names.get(neuron.group_name)
                 if k is not None:
-                    trains[k][t, int(idx)] = 1.0
+                    trains[k][t, neuron.neuron_offset] = 1.0
         res = self.result
         res.inferences += 1
         for c in ENERGY_CATEGORIES + ("total",):
