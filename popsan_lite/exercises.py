@@ -17,8 +17,9 @@ import torch
 from .neuromorphic.loihi import integer_decay as reference_integer_decay
 from .neuromorphic.loihi import map_layer
 from .rl.ppo import gae as reference_gae
-from .snn.coding import EPS, deterministic_spikes
+from .snn.coding import EPS, PopulationDecoder, deterministic_spikes
 from .snn.neurons import D_C, D_V, V_TH, WINDOW, simulate_lif
+from .snn.ratesan import RateSAN
 
 SOLUTIONS = Path(__file__).resolve().parents[1] / "notebooks" / "solutions"
 
@@ -324,7 +325,6 @@ def check_conversion_factors(fn) -> None:
 def check_ratesan_probabilities(fn) -> None:
     """``fn(s) -> p`` (B, 2 obs_dim): RateSAN's input firing probabilities, s / 3 clipped to [-1, 1]
     and split by sign, interleaved [pos_0, neg_0, pos_1, neg_1, ...] (``snn/ratesan.py``)."""
-    from .snn.ratesan import RateSAN
     what = "ratesan_probabilities"
     s = torch.tensor([[1.5, -0.3, 4.0], [-6.0, 0.0, 2.4]], dtype=torch.float64)
     want = RateSAN.firing_probabilities(s)
@@ -360,14 +360,18 @@ def check_l2_separation(fn) -> None:
 
 def check_population_decoder(fn) -> None:
     """``fn(counts, T, weight, bias) -> actions``: paper eq. 5, fr = counts / T over (B, act_dim * pop),
-    a_j = sum_k w_jk fr_jk + b_j (``snn/coding.py``, PopDecoder)."""
+    a_j = sum_k w_jk fr_jk + b_j (``snn/coding.py``, PopulationDecoder)."""
     what = "population_decoder"
     rng = np.random.default_rng(18)
     T, act_dim, pop = 5, 3, 4
     counts = torch.as_tensor(rng.integers(0, T + 1, size=(6, act_dim * pop)), dtype=torch.float64)
     weight = torch.as_tensor(rng.normal(size=(act_dim, pop)))
     bias = torch.as_tensor(rng.normal(size=act_dim))
-    want = ((counts / T).view(6, act_dim, pop) * weight).sum(-1) + bias
+    decoder = PopulationDecoder(act_dim, pop).double()
+    with torch.no_grad():
+        decoder.weight.copy_(weight)
+        decoder.bias.copy_(bias)
+        want = decoder(counts / T)
     got = _call(fn, counts.clone(), T, weight.clone(), bias.clone(), what=what)
     if tuple(torch.as_tensor(got).shape) != (6, act_dim):
         raise ExerciseError(f"{what} must return (B, act_dim) = (6, 3): one action per population")
