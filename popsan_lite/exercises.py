@@ -59,6 +59,14 @@ def _close(got, want, atol=1e-6) -> bool:
         return False
 
 
+def _shape(got) -> tuple | None:
+    """The shape of what the student returned, or None where it is not array-like."""
+    try:
+        return tuple(torch.as_tensor(got).shape)
+    except (TypeError, RuntimeError, ValueError):
+        return None
+
+
 def _ok(what: str) -> None:
     print(f"{what}: correct on every hidden case.")
 
@@ -147,8 +155,8 @@ def check_gaussian_field(fn) -> None:
     sigma = torch.rand(4, 5, generator=g, dtype=torch.float64) + 0.2
     want = torch.exp(-0.5 * ((s - mu) / sigma) ** 2)
     got = _call(fn, s, mu, sigma, what=what)
-    if tuple(torch.as_tensor(got).shape) != (7, 4, 5):
-        raise ExerciseError(f"{what} must return shape (batch, obs_dim, pop) = (7, 4, 5), got {tuple(torch.as_tensor(got).shape)}")
+    if _shape(got) != (7, 4, 5):
+        raise ExerciseError(f"{what} must return shape (batch, obs_dim, pop) = (7, 4, 5), got {_shape(got)}")
     if _close(got, torch.exp(-((s - mu) / sigma) ** 2)):
         raise ExerciseError(f"{what}: missing the factor 1/2 in the exponent of eq. 1")
     if not _close(got, want):
@@ -163,7 +171,7 @@ def check_deterministic_encoder(fn) -> None:
     for T in (1, 5, 12):
         want = deterministic_spikes(A, T)
         got = _call(fn, A.clone(), T, what=what)
-        if tuple(torch.as_tensor(got).shape) != (T, A.numel()):
+        if _shape(got) != (T, A.numel()):
             raise ExerciseError(f"{what} must return shape (T, ...) = ({T}, {A.numel()})")
         if not _close(got, want):
             hard = torch.zeros_like(A)
@@ -226,7 +234,7 @@ def check_squashed_log_prob(fn) -> None:
     got = _call(fn, u, mu, log_std, what=what)
     if _close(got, gauss.sum(-1)):
         raise ExerciseError(f"{what}: add the change of variables: subtract sum_j log(1 - tanh(u_j)^2)")
-    if tuple(torch.as_tensor(got).shape) != (6,):
+    if _shape(got) != (6,):
         raise ExerciseError(f"{what} must sum over the action dimension: shape (batch,) = (6,)")
     if not _close(got, want):
         raise ExerciseError(f"{what}: log N(u; mu, sigma) - sum_j log(1 - tanh(u_j)^2), summed over actions")
@@ -329,7 +337,7 @@ def check_ratesan_probabilities(fn) -> None:
     s = torch.tensor([[1.5, -0.3, 4.0], [-6.0, 0.0, 2.4]], dtype=torch.float64)
     want = RateSAN.firing_probabilities(s)
     got = _call(fn, s.clone(), what=what)
-    if tuple(torch.as_tensor(got).shape) != (2, 6):
+    if _shape(got) != (2, 6):
         raise ExerciseError(f"{what} must return (B, 2 obs_dim) = (2, 6): one positive and one negative neuron per dimension")
     x = (s / 3).clamp(-1, 1)
     if _close(got, torch.cat([x.clamp(min=0), (-x).clamp(min=0)], dim=1)):
@@ -373,7 +381,7 @@ def check_population_decoder(fn) -> None:
         decoder.bias.copy_(bias)
         want = decoder(counts / T)
     got = _call(fn, counts.clone(), T, weight.clone(), bias.clone(), what=what)
-    if tuple(torch.as_tensor(got).shape) != (6, act_dim):
+    if _shape(got) != (6, act_dim):
         raise ExerciseError(f"{what} must return (B, act_dim) = (6, 3): one action per population")
     if _close(got, (counts.view(6, act_dim, pop) * weight).sum(-1) + bias):
         raise ExerciseError(f"{what}: decode firing rates, not counts: divide the counts by T")
