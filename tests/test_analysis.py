@@ -209,6 +209,14 @@ def test_report_rows_are_what_their_labels_say(tmp_path):
     assert by["DDPG DNN-SNN (5, H, GPU)"]["Hopper-v5 max of mean"] == "5.0 (σ 0.0)"
     assert by["TD3 DNN-SNN (5, H, GPU; final policy)"]["Hopper-v5 max of mean"] == "1.0 (σ 0.0)"
     assert "TD3 PopSAN (fixed encoder)" in by and "DDPG PopSAN" in by
+    write_report(tmp_path, tmp_path / "report")
+    per_seed = [r for r in csv.DictReader(open(tmp_path / "report" / "seeds.csv"))
+                if r["method"] in ("TD3 PopSAN", "TD3 PopSAN (5, H, Loihi)", "TD3 DNN-SNN (5, H, GPU)")]
+    # what each seed gives (b): its best up to step 20 (seed 0: 200, not its 900 at step 30), or its deployed return
+    assert [(r["method"], r["seed"], r["value"], r["run"]) for r in per_seed] == [
+        ("TD3 DNN-SNN (5, H, GPU)", "0", "11.0", "td3/m1"), ("TD3 DNN-SNN (5, H, GPU)", "10", "13.0", "td3/m2"),
+        ("TD3 PopSAN", "0", "200.0", "td3/a"), ("TD3 PopSAN", "10", "300.0", "td3/b"),
+        ("TD3 PopSAN (5, H, Loihi)", "0", "150.0", "td3/a"), ("TD3 PopSAN (5, H, Loihi)", "10", "250.0", "td3/b")]
 
 
 def test_report_labels_every_non_default_hyperparameter(tmp_path):

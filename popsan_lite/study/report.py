@@ -19,6 +19,9 @@ by (algorithm, variant, task) with seeds pooled, and writes
   policy, converted or deployed), so (a) and (b) coincide there. The paper's number stands in the
   adjacent column where the paper has one (gymnasium -v5 tasks vs the paper's gym -v3:
   comparable in kind, not to the digit).
+* ``runs.csv``: every run folder the table is made of, with its steps, best return, commit and
+  the command that trained it; ``seeds.csv``: per method, task and seed, the value that seed
+  contributes to statistic (b) (its best evaluation, or its converted / deployed return).
 * ``curves_<algo>_<task>.png``: Fig. 3/4/5-style curves, every variant of one algorithm on one
   task, the across-seed mean with half a std shaded, smoothed by a centred moving average.
 
@@ -118,7 +121,7 @@ def statistics(curves: list[dict]) -> dict:
     return {"max_of_mean": float(mean[i]), "max_of_mean_std": float(std[i]), "max_of_mean_step": int(common[i]),
             "max_of_mean_seeds": sum(common[i] in c for c in curves),
             "mean_of_best": float(best.mean()), "mean_of_best_std": float(best.std()), "mean_of_best_seeds": n,
-            "up_to_step": int(last)}
+            "best": [float(b) for b in best], "up_to_step": int(last)}
 
 
 def aggregate(runs) -> dict:
@@ -139,12 +142,13 @@ def aggregate(runs) -> dict:
                     "n": np.array([len(by_step[s]) for s in steps]),
                     "seeds": sorted(r["cfg"].seed for r in members), "dirs": [r["dir"] for r in members],
                     **statistics(curves)}
+        out[key]["per_seed"] = [(r["cfg"].seed, b, r["dir"]) for r, b in zip(members, out[key].pop("best"))]
     return out
 
 
 def deployed_results(runs) -> dict:
     """Converted-SNN and simulated-Loihi results kept in run folders, grouped like training rows:
-    (algo, label, paper row or None, env) -> one value per seed."""
+    (algo, label, paper row or None, env) -> one (seed, value, run folder) per seed."""
     out = defaultdict(list)
     for r in runs:
         cfg = r["cfg"]
@@ -163,7 +167,7 @@ def deployed_results(runs) -> dict:
             tags = extras + (["final policy"] if final else [])
             label = f"{name} ({core}{'; ' + ', '.join(tags) if tags else ''})"
             paper = f"{name} ({core})" if cfg.algo == "td3" and not tags else None
-            out[(cfg.algo, label, paper, cfg.env)].append(value)
+            out[(cfg.algo, label, paper, cfg.env)].append((cfg.seed, value, r["dir"]))
     return out
 
 
@@ -185,7 +189,8 @@ def table(runs) -> tuple[list[str], list[dict]]:
         rows[(f"{algo.upper()} {label}", _paper_row(algo, label))][env] = (
             (g["max_of_mean"], g["max_of_mean_std"], g["max_of_mean_seeds"]),
             (g["mean_of_best"], g["mean_of_best_std"], g["mean_of_best_seeds"]))
-    for (algo, label, paper, env), vals in deployed.items():
+    for (algo, label, paper, env), per_seed in deployed.items():
+        vals = [v for _, v, _ in per_seed]
         cell = (float(np.mean(vals)), float(np.std(vals)), len(vals))
         rows[(f"{algo.upper()} {label}", paper)][env] = (cell, cell)
     columns = ["method"]
@@ -214,6 +219,20 @@ NOTE = ("\n\n(a) *max of mean*: the maximum over evaluation steps of the across-
         "of the group has reached; *seeds* is the number of seeds a cell averages. DNN-SNN and Loihi rows: each seed's "
         "best policy converted or deployed once, so (a) = (b). gymnasium -v5 tasks here; the paper's numbers are "
         "gym -v3.\n")
+
+
+def per_seed_rows(runs, root) -> list[list]:
+    """One row per (method, task, seed) of the table: the value that seed contributes, i.e. its best
+    evaluation (statistic (b); over the steps every seed of its group reached) or its converted /
+    deployed return, and the run folder it comes from; for significance tests across seeds."""
+    rows = []
+    for (algo, label, env), g in aggregate(runs).items():
+        rows += [[f"{algo.upper()} {label}", env, seed, f"{v:.1f}", Path(d).relative_to(root).as_posix()]
+                 for seed, v, d in g["per_seed"]]
+    for (algo, label, _, env), per_seed in deployed_results(runs).items():
+        rows += [[f"{algo.upper()} {label}", env, seed, f"{v:.1f}", Path(d).relative_to(root).as_posix()]
+                 for seed, v, d in per_seed]
+    return sorted(rows, key=lambda r: (r[0], r[1], r[2]))
 
 
 def provenance(runs: list[dict], root) -> str:
@@ -257,6 +276,11 @@ def write_report(root, out, window: int = 3) -> dict:
         writer.writerow([r["dir"].relative_to(root).as_posix(), r["cfg"].algo, r["cfg"].actor, r["cfg"].env,
                          r["cfg"].seed, int(r["rows"][-1]["step"]), f"{best:.1f}", r["commit"], r["command"]])
     atomic_write_bytes(out / "runs.csv", buf.getvalue().encode())
+    buf = io.StringIO()  # what each seed contributes to each cell
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["method", "env", "seed", "value", "run"])
+    writer.writerows(per_seed_rows(runs, root))
+    atomic_write_bytes(out / "seeds.csv", buf.getvalue().encode())
     agg = aggregate(runs)
     figures = []
     for algo, env in sorted({(k[0], k[2]) for k in agg}):
@@ -278,5 +302,5 @@ def write_report(root, out, window: int = 3) -> dict:
         fig.savefig(b, format="png", dpi=100)
         atomic_write_bytes(path, b.getvalue())
         figures.append(str(path))
-    return {"runs": len(runs), "groups": len(agg), "table_csv": str(out / "table1.csv"),
+    return {"runs": len(runs), "groups": len(agg), "table_csv": str(out / "table1.csv"), "seeds_csv": str(out / "seeds.csv"),
             "table_md": str(out / "table1.md"), "figures": figures}
