@@ -80,6 +80,19 @@ def test_local_sweep_writes_runs_posts_and_report_and_reruns_as_a_no_op(referenc
     assert again["ran_now"] == 0 and again["failed"] == []
 
 
+def test_the_progress_bar_counts_earlier_steps_as_done_but_not_in_its_rate(reference, monkeypatch):
+    import tqdm.auto
+    bars = []
+
+    class Recorder(tqdm.auto.tqdm):
+        def __init__(self, *args, **kwargs):
+            bars.append(kwargs)
+            super().__init__(*args, **{**kwargs, "disable": True})
+    monkeypatch.setattr(tqdm.auto, "tqdm", Recorder)
+    sweep.sweep("smoke", reference, report=False)
+    assert bars[0]["total"] == bars[0]["initial"] == 6 * 300  # every step done before this sweep began
+
+
 def test_a_killed_sweep_continues_exactly(reference, tmp_path):
     root = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-m", "popsan_lite", "sweep", "smoke", "--out", str(root), "--quiet"],

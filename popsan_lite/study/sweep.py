@@ -357,11 +357,16 @@ def sweep(spec_name, out, backend: str = "local", workers: int = 2, threads: int
     todo = [t for t in tasks if state(root, t) != "done"]
     total = sum(t.config().steps for t in tasks)
     results, started = [], time.perf_counter()
-    bar = tqdm(total=total, disable=not progress, unit="step", desc=f"sweep {spec['sweep']['name']}", smoothing=0.05)
+
+    def steps_so_far() -> int:
+        return sum(min(steps_done(root / t.name), t.config().steps) for t in tasks)
+    # initial: steps an earlier sweep did count as done but not in this one's rate and ETA
+    bar = tqdm(total=total, initial=steps_so_far(), disable=not progress, unit="step",
+               desc=f"sweep {spec['sweep']['name']}")
     done_runs = len(tasks) - len(todo)
 
     def refresh():
-        bar.n = sum(min(steps_done(root / t.name), t.config().steps) for t in tasks)
+        bar.n = steps_so_far()
         bar.set_postfix(runs=f"{done_runs}/{len(tasks)}")
         bar.refresh()
 
