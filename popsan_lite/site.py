@@ -3,7 +3,8 @@
 A static HTML site built with Sphinx and myst-nb (the ``site`` extra): the README as home page,
 the notebooks in reading order with their figures and videos, executed at teaching budgets (or
 at smoke budgets, ``--smoke``: a few minutes instead of about 25), the course guide
-(``notebooks/course.md``) and the results committed in ``notebooks/results/``. Its Sphinx
+(``notebooks/course.md``) and the results committed in ``notebooks/results/`` (a page per
+folder there: its ``README.md``, with the figures beside it). Its Sphinx
 configuration lives in ``notebooks/site/``; maths is typeset by a MathJax 2 copy served with the
 site, so reading it needs no network. The notebooks are executed here (nbclient, a fresh kernel
 each, in a scratch folder), or taken already executed from ``--executed DIR``; Sphinx then only
@@ -71,7 +72,7 @@ def stage(src: Path, executed: Path) -> None:
     results = NOTEBOOKS / "results"
     pages = []
     if results.is_dir():
-        for md in sorted(results.rglob("*.md")):
+        for md in sorted(results.rglob("README.md")):  # one page per results folder, its README
             rel = md.relative_to(results)
             (src / "results" / rel.parent).mkdir(parents=True, exist_ok=True)
             shutil.copy(md, src / "results" / rel)

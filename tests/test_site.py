@@ -78,6 +78,8 @@ def test_the_site_has_every_notebook_and_the_course_guide(site):
         assert f"notebooks/{nb.stem}.html" in names, nb.stem
     for sol in sorted((REPO / "notebooks" / "solutions").glob("nb*.py")):  # solutions on pages of their own
         assert f"solutions/{sol.stem}.html" in names, sol.stem
+    for readme in sorted((REPO / "notebooks" / "results").glob("*/README.md")):  # a page per committed result
+        assert f"results/{readme.parent.name}/README.html" in names, readme.parent.name
     sol = (root / "solutions" / "nb05.html").read_text()
     assert "soft_q_target" in sol and "squashed_log_prob" in sol and "05_popsan_sac.html" in sol
     student = (root / "notebooks" / "05_popsan_sac.html").read_text()
