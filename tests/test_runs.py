@@ -80,6 +80,9 @@ def test_temporary_files_have_unique_names(tmp_path):
     runs.atomic_write_bytes(tmp_path / "a.json", b"1")
     runs.atomic_write_bytes(tmp_path / "a.json", b"2")
     assert (tmp_path / "a.json").read_bytes() == b"2" and sorted(p.name for p in tmp_path.iterdir()) == ["a.json"]
+    plain = tmp_path / "plain"
+    plain.write_bytes(b"")  # what an ordinary open() gives here (0666 less the umask), not mkstemp's 0600
+    assert (tmp_path / "a.json").stat().st_mode & 0o777 == plain.stat().st_mode & 0o777 == runs.FILE_MODE
 
 
 def test_out_that_is_a_file_or_cannot_be_created(tmp_path, capsys):

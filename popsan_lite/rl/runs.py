@@ -54,11 +54,23 @@ POLICY_FILES = {"best": BEST_POLICY, "final": POLICY}
 
 
 # -- files ----------------------------------------------------------------------------------
+def _read_umask() -> int:
+    mask = os.umask(0)  # reading the umask means setting it; put it straight back (once, at import)
+    os.umask(mask)
+    return mask
+
+
+FILE_MODE = 0o666 & ~_read_umask()  # what open() gives a new file in this process
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to a unique temporary file beside ``path``, then rename it into place."""
+    """Write ``data`` to a unique temporary file beside ``path``, then rename it into place. The
+    file gets the permissions an ordinary ``open`` would give (0666 less the umask), not
+    ``mkstemp``'s owner-only 0600, so run folders and reports on shared storage stay readable."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, FILE_MODE)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
