@@ -221,15 +221,16 @@ NOTE = ("\n\n(a) *max of mean*: the maximum over evaluation steps of the across-
         "gym -v3.\n")
 
 
-def per_seed_rows(runs, root) -> list[list]:
+def per_seed_rows(agg: dict, deployed: dict, root) -> list[list]:
     """One row per (method, task, seed) of the table: the value that seed contributes, i.e. its best
     evaluation (statistic (b); over the steps every seed of its group reached) or its converted /
-    deployed return, and the run folder it comes from; for significance tests across seeds."""
+    deployed return, and the run folder it comes from; for significance tests across seeds.
+    ``agg`` and ``deployed``: what ``aggregate`` and ``deployed_results`` return."""
     rows = []
-    for (algo, label, env), g in aggregate(runs).items():
+    for (algo, label, env), g in agg.items():
         rows += [[f"{algo.upper()} {label}", env, seed, f"{v:.1f}", Path(d).relative_to(root).as_posix()]
                  for seed, v, d in g["per_seed"]]
-    for (algo, label, _, env), per_seed in deployed_results(runs).items():
+    for (algo, label, _, env), per_seed in deployed.items():
         rows += [[f"{algo.upper()} {label}", env, seed, f"{v:.1f}", Path(d).relative_to(root).as_posix()]
                  for seed, v, d in per_seed]
     return sorted(rows, key=lambda r: (r[0], r[1], r[2]))
@@ -276,12 +277,12 @@ def write_report(root, out, window: int = 3) -> dict:
         writer.writerow([r["dir"].relative_to(root).as_posix(), r["cfg"].algo, r["cfg"].actor, r["cfg"].env,
                          r["cfg"].seed, int(r["rows"][-1]["step"]), f"{best:.1f}", r["commit"], r["command"]])
     atomic_write_bytes(out / "runs.csv", buf.getvalue().encode())
+    agg = aggregate(runs)
     buf = io.StringIO()  # what each seed contributes to each cell
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(["method", "env", "seed", "value", "run"])
-    writer.writerows(per_seed_rows(runs, root))
+    writer.writerows(per_seed_rows(agg, deployed_results(runs), root))
     atomic_write_bytes(out / "seeds.csv", buf.getvalue().encode())
-    agg = aggregate(runs)
     figures = []
     for algo, env in sorted({(k[0], k[2]) for k in agg}):
         fig = Figure(figsize=(6.5, 3.8))
