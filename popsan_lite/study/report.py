@@ -178,11 +178,12 @@ def _paper_row(algo: str, label: str) -> str | None:
 STATS = [("max of mean", "max_of_mean"), ("mean of best", "mean_of_best")]
 
 
-def table(runs) -> tuple[list[str], list[dict]]:
+def table(runs, agg: dict | None = None, deployed: dict | None = None) -> tuple[list[str], list[dict]]:
     """Columns and rows of Table 1: one row per method; per task, both statistics, the number of
-    seeds each averages, and the paper's number."""
-    agg = aggregate(runs)
-    deployed = deployed_results(runs)
+    seeds each averages, and the paper's number. ``agg`` and ``deployed``: ``aggregate(runs)`` and
+    ``deployed_results(runs)`` where the caller has them already."""
+    agg = aggregate(runs) if agg is None else agg
+    deployed = deployed_results(runs) if deployed is None else deployed
     envs = sorted({k[2] for k in agg} | {k[3] for k in deployed})
     rows = defaultdict(dict)
     for (algo, label, env), g in agg.items():
@@ -226,13 +227,10 @@ def per_seed_rows(agg: dict, deployed: dict, root) -> list[list]:
     evaluation (statistic (b); over the steps every seed of its group reached) or its converted /
     deployed return, and the run folder it comes from; for significance tests across seeds.
     ``agg`` and ``deployed``: what ``aggregate`` and ``deployed_results`` return."""
-    rows = []
-    for (algo, label, env), g in agg.items():
-        rows += [[f"{algo.upper()} {label}", env, seed, f"{v:.1f}", Path(d).relative_to(root).as_posix()]
-                 for seed, v, d in g["per_seed"]]
-    for (algo, label, _, env), per_seed in deployed.items():
-        rows += [[f"{algo.upper()} {label}", env, seed, f"{v:.1f}", Path(d).relative_to(root).as_posix()]
-                 for seed, v, d in per_seed]
+    cells = [(algo, label, env, g["per_seed"]) for (algo, label, env), g in agg.items()]
+    cells += [(algo, label, env, per_seed) for (algo, label, _, env), per_seed in deployed.items()]
+    rows = [[f"{algo.upper()} {label}", env, seed, f"{v:.1f}", Path(d).relative_to(root).as_posix()]
+            for algo, label, env, per_seed in cells for seed, v, d in per_seed]
     return sorted(rows, key=lambda r: (r[0], r[1], r[2]))
 
 
@@ -260,7 +258,8 @@ def write_report(root, out, window: int = 3) -> dict:
         raise UsageError(f"no run folders (config.json + progress.csv) under {root}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    columns, rows = table(runs)
+    agg, deployed = aggregate(runs), deployed_results(runs)
+    columns, rows = table(runs, agg, deployed)
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
@@ -277,11 +276,10 @@ def write_report(root, out, window: int = 3) -> dict:
         writer.writerow([r["dir"].relative_to(root).as_posix(), r["cfg"].algo, r["cfg"].actor, r["cfg"].env,
                          r["cfg"].seed, int(r["rows"][-1]["step"]), f"{best:.1f}", r["commit"], r["command"]])
     atomic_write_bytes(out / "runs.csv", buf.getvalue().encode())
-    agg = aggregate(runs)
     buf = io.StringIO()  # what each seed contributes to each cell
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(["method", "env", "seed", "value", "run"])
-    writer.writerows(per_seed_rows(agg, deployed_results(runs), root))
+    writer.writerows(per_seed_rows(agg, deployed, root))
     atomic_write_bytes(out / "seeds.csv", buf.getvalue().encode())
     figures = []
     for algo, env in sorted({(k[0], k[2]) for k in agg}):
