@@ -1,28 +1,48 @@
-"""Same seed, same progress.csv as the code before the re-layering (tests/golden/progress.json,
-written by that code): TD3-PopSAN, DDPG-PopSAN (probabilistic encoding), SAC with both actors and
-PPO-PopSAN on Pendulum-v1 (classic control: no MuJoCo release can shift these numbers)."""
-import csv
+"""Same seed, same ``progress.csv`` as the recorded golden runs, on any x86-64 machine.
+
+The five cases (TD3-PopSAN, DDPG-PopSAN with probabilistic encoding, SAC with both actors and
+PPO-PopSAN, on Pendulum-v1: classic control, so no MuJoCo release can shift them) run in a child
+process with every CPU dispatch pinned to what any x86-64 CPU has (``golden/pinned_run.py`` says
+which and why); the comparison is exact: the four decimals ``progress.csv`` keeps, and a digest of the final
+policy's weights. The same
+comparison fails when the learning code changes by a little (the mutation tests), so it guards
+the algorithms, not only the file format. Same seed, same result in one process, unpinned, is
+``test_training.test_same_seed_same_progress``.
+"""
 import json
+import os
+import sys
 from pathlib import Path
 
 import pytest
 
-from popsan_lite.rl.config import TrainConfig, make_config
-from popsan_lite.rl.runs import read_metrics
-from popsan_lite.rl.train import train
+sys.path.insert(0, str(Path(__file__).parent / "golden"))
+from pinned_run import GOLDEN, pinned_env, run_pinned  # noqa: E402
 
-GOLDEN = json.loads((Path(__file__).parent / "golden" / "progress.json").read_text())
+CASES = json.loads(GOLDEN.read_text())
 
 
-@pytest.mark.parametrize("name", sorted(GOLDEN))
+@pytest.mark.parametrize("name", sorted(CASES))
 def test_same_seed_gives_the_golden_progress(name, tmp_path):
-    case = GOLDEN[name]
-    used = TrainConfig(algo=case["algo"], actor=case["actor"])  # the old code took unused options silently
-    opts = {k: v for k, v in case["options"].items() if used.uses(k)}
-    opts.update(hidden=tuple(opts["hidden"]), metrics_every=10)
-    train(make_config(case["algo"], case["actor"], case["env"], **opts), tmp_path / name, progress=False)
-    with open(tmp_path / name / "progress.csv") as f:
-        rows = [r[:4] for r in csv.reader(f)]
-    assert rows == case["progress"]
-    metrics = read_metrics(tmp_path / name / "metrics.csv")  # logging ran, and changed nothing above
-    assert metrics and {"critic_loss", "actor_loss", "steps_per_second"} <= set(metrics[0])
+    got = run_pinned(name, tmp_path / name)
+    assert got["progress"] == CASES[name]["progress"]
+    assert got["weights"] == CASES[name]["weights"]
+
+
+@pytest.mark.parametrize("name, mutation", [("td3-popsan", "polyak"), ("sac-popsan", "polyak"),
+                                            ("ppo-popsan", "gae")])
+def test_the_golden_check_fails_when_the_learning_code_changes(name, mutation, tmp_path):
+    got = run_pinned(name, tmp_path / name, mutation)
+    assert got["weights"] != CASES[name]["weights"]
+    if mutation == "polyak":  # and the off-policy runs' returns show it too
+        assert got["progress"] != CASES[name]["progress"]
+
+
+def test_the_pin_overrides_the_callers_dispatch(monkeypatch):
+    """Whatever the calling environment asks for, the child runs the baseline kernels."""
+    monkeypatch.setenv("ATEN_CPU_CAPABILITY", "avx512")
+    monkeypatch.setenv("MKL_ENABLE_INSTRUCTIONS", "AVX512")
+    env = pinned_env()
+    assert env["ATEN_CPU_CAPABILITY"] == "default" and "MKL_ENABLE_INSTRUCTIONS" not in env
+    assert env["MKL_CBWR"] == "COMPATIBLE" and "X86_V3" in env["NPY_DISABLE_CPU_FEATURES"].split(",")
+    assert os.environ["ATEN_CPU_CAPABILITY"] == "avx512"  # the test's own process is untouched
