@@ -16,8 +16,8 @@ import sys
 import typing
 from pathlib import Path
 
-from .rl.config import FIELDS, PRESETS, TrainConfig, UsageError, flag, make_config
 from .neuromorphic.energy import BACKENDS as ENERGY_BACKENDS
+from .rl.config import FIELDS, PRESETS, TrainConfig, UsageError, flag, make_config
 from .rl.policy import POLICIES
 
 PROG = "python -m popsan_lite"

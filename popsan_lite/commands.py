@@ -326,7 +326,7 @@ def rollout_frames(run_dir, policy: str = "best", chip: bool = False, episode: i
     if chip:
         net, post = deployed_popsan(pol, "rollout --loihi", "deterministic")
         sim = loihi.LoihiPopSAN(net, seed=pol.cfg.seed)
-        act = lambda o: post(sim(pol.observe(o)[0].numpy())[0]).astype(np.float32)  # noqa: E731
+        act = lambda o: post(sim(pol.observe(o)[0].numpy())[0]).astype(np.float32)
     else:
         act = pol.act
     kwargs = {"render_mode": "rgb_array"}

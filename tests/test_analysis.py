@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from popsan_lite.study.analysis import encoder_separation, receptive_fields, scott_bandwidth
-from popsan_lite.snn.coding import PopulationEncoder
 from popsan_lite.rl.config import make_config
-from popsan_lite.study.conversion import PopMLPActor, activation_maxima, convert
+from popsan_lite.snn.coding import PopulationEncoder
 from popsan_lite.snn.ratesan import RateSAN
+from popsan_lite.study.analysis import encoder_separation, receptive_fields, scott_bandwidth
+from popsan_lite.study.conversion import PopMLPActor, activation_maxima, convert
 from popsan_lite.study.report import aggregate, find_runs, table, write_report
 
 

@@ -4,8 +4,13 @@ import math
 import pytest
 import torch
 
-from popsan_lite.snn.coding import (GaussianStimulation, PopulationDecoder, PopulationEncoder,
-                                deterministic_spikes, initial_means)
+from popsan_lite.snn.coding import (
+    GaussianStimulation,
+    PopulationDecoder,
+    PopulationEncoder,
+    deterministic_spikes,
+    initial_means,
+)
 
 
 def test_initialisation_follows_the_reference():

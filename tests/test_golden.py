@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent / "golden"))
-from pinned_run import GOLDEN, pinned_env, run_pinned  # noqa: E402
+from pinned_run import GOLDEN, pinned_env, run_pinned
 
 CASES = json.loads(GOLDEN.read_text())
 

@@ -6,8 +6,8 @@ import torch
 from popsan_lite import PopSAN
 from popsan_lite.rl.config import make_config
 from popsan_lite.rl.envs import EnvSpec
-from popsan_lite.snn.inference import NumpyPopSAN
 from popsan_lite.rl.td3 import TD3
+from popsan_lite.snn.inference import NumpyPopSAN
 
 
 @pytest.mark.parametrize("seed, sizes", [(0, (17, 6, (256, 256))), (1, (3, 1, (64, 32))), (2, (11, 3, (128, 128)))])

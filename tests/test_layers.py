@@ -1,90 +1,67 @@
-"""The package's layout is its architecture: imports only go down the layers, with no cycle,
-counting function-local imports too; the model layer imports only torch, numpy and the
-standard library; the deployment and study layers never import the training stack."""
-import ast
+"""The package's layout is its architecture, checked by the field's tools: the import-linter
+contracts in ``pyproject.toml`` (imports only go down the layers, siblings stay independent, the
+model layer imports only torch and numpy, domain code never reaches the training stack, no cycle
+inside a layer) and ruff with the configuration there. Both are the ``lint`` extra; without it
+these tests skip. The contracts are shown to fail on the imports that the earlier hand-written
+check missed."""
+import re
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent / "popsan_lite"
-# layer of each subpackage or top-level module; a module may import only from lower layers or its own
-LAYER = {"version": 0, "snn": 1, "rl": 2, "neuromorphic": 2, "study": 3, "commands": 4, "quickstart": 4, "site": 4, "exercises": 3,
-         "cli": 5, "__main__": 6, "__init__": 6}
-NEVER = {"neuromorphic": {"rl", "study", "commands"}, "snn": {"rl", "neuromorphic", "study", "commands"}}
-MODEL_LAYER_ALLOWED = {"torch", "numpy", "math", "time", "__future__"}
-# study modules that are domain code (act on networks and arrays, never on run folders or training)
-DOMAIN = {"study.conversion", "study.analysis"}
+REPO = Path(__file__).resolve().parent.parent
+PACKAGE = REPO / "popsan_lite"
 
 
-def modules():
-    for path in sorted(ROOT.rglob("*.py")):
-        rel = path.relative_to(ROOT).with_suffix("")
-        name = ".".join(rel.parts)
-        yield (name[: -len(".__init__")] if name.endswith(".__init__") else name), path
+def tool(name):
+    """The console script ``name`` of the running environment, or skip."""
+    pytest.importorskip({"lint-imports": "importlinter", "ruff": "ruff"}[name])
+    path = Path(sys.executable).parent / name
+    return str(path if path.exists() else shutil.which(name))
 
 
-def imports(name, path):
-    """(internal module names, top-level external packages) imported anywhere in the file."""
-    internal, external = set(), set()
-    if name == "__init__":  # the package's own __init__
-        pkg_parts = []
-    else:
-        pkg_parts = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = pkg_parts[: len(pkg_parts) - node.level + 1]
-                target = ".".join(base + ([node.module] if node.module else []))
-                for alias in node.names:
-                    full = f"{target}.{alias.name}" if target else alias.name
-                    internal.add(full if (ROOT / (full.replace(".", "/") + ".py")).exists()
-                                 or (ROOT / full.replace(".", "/")).is_dir() else target)
-            elif node.module and node.module.startswith("popsan_lite"):
-                internal.add(node.module[len("popsan_lite."):])
-            else:
-                external.add((node.module or "").split(".")[0])
-        elif isinstance(node, ast.Import):
-            for alias in node.names:
-                external.add(alias.name.split(".")[0])
-    return {m for m in internal if m and m != name}, external
+def lint_imports(root: Path, package_parent: Path):
+    env = {"PYTHONPATH": str(package_parent), "PATH": str(Path(sys.executable).parent)}
+    return subprocess.run([tool("lint-imports"), "--no-cache"], cwd=root, capture_output=True, text=True, env=env,
+                          timeout=300)
 
 
-GRAPH = {name: imports(name, path) for name, path in modules()}
+def test_the_import_contracts_hold():
+    done = lint_imports(REPO, REPO)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-2000:]
+    assert "0 broken" in done.stdout
 
 
-def layer(module):
-    return LAYER[module.split(".")[0]]
+@pytest.mark.parametrize("where, line, broken", [
+    ("snn/monitor.py", "from popsan_lite import commands", "imports only go down"),  # absolute, from the package
+    ("neuromorphic/energy.py", "import popsan_lite.rl.train", "imports only go down"),  # absolute module import
+    ("study/conversion.py", "from ..rl import train", "domain code"),  # domain code reaching the training stack
+    ("snn/coding.py", "import gymnasium", "model layer"),
+    ("rl/envs.py", "from . import td3", "no import cycle"),
+    ("rl/replay.py", "from ..neuromorphic import loihi", "imports only go down"),  # siblings are independent
+])
+def test_the_contracts_catch_a_wrong_import(where, line, broken, tmp_path):
+    """Each wrong import, written into a copy of the package, breaks the contract that forbids it."""
+    shutil.copytree(PACKAGE, tmp_path / "popsan_lite", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(REPO / "pyproject.toml", tmp_path / "pyproject.toml")
+    target = tmp_path / "popsan_lite" / where
+    target.write_text(target.read_text() + f"\n\ndef _wrong():\n    {line}  # noqa\n")
+    done = lint_imports(tmp_path, tmp_path)
+    assert done.returncode == 1, done.stdout[-2000:]
+    assert re.search(rf"{broken}[^\n]*\n?[^\n]*BROKEN", done.stdout), done.stdout[-2000:]
 
 
-@pytest.mark.parametrize("name", sorted(GRAPH))
-def test_imports_only_go_down(name):
-    internal, external = GRAPH[name]
-    top = name.split(".")[0]
-    for target in internal:
-        if target.split(".")[0] == top and top in ("snn", "rl", "neuromorphic", "study"):
-            continue  # within one layer: checked for cycles below
-        assert layer(target) < layer(name), f"{name} imports {target}, which is not below it"
-        assert target.split(".")[0] not in NEVER.get(top, ()), f"{name} imports {target}"
-    if name in DOMAIN:
-        assert all(t.split(".")[0] == "snn" for t in internal), f"{name} is domain code but imports {internal}"
-    if top == "snn":
-        stdlib = set(sys.stdlib_module_names)
-        extra = {e for e in external if e not in MODEL_LAYER_ALLOWED and e not in stdlib}
-        assert not extra, f"the model layer imports {extra}"
+def test_no_dynamic_import_of_the_package():
+    """The contracts see static imports only: the package never imports itself by name at run time."""
+    for path in PACKAGE.rglob("*.py"):
+        text = path.read_text()
+        assert not re.search(r"\bimport_module\(|__import__\(", text), path
 
 
-def test_no_import_cycle():
-    internal = {name: {t for t in GRAPH[name][0] if t in GRAPH} for name in GRAPH}
-    state = {}
-
-    def visit(v, path):
-        state[v] = 1
-        for w in internal[v]:
-            assert state.get(w) != 1, "import cycle: " + " -> ".join(path[path.index(w):] + [v, w]) if w in path else w
-            if w not in state:
-                visit(w, path + [v])
-        state[v] = 2
-    for v in internal:
-        if v not in state:
-            visit(v, [])
+def test_ruff_finds_nothing():
+    done = subprocess.run([tool("ruff"), "check", "popsan_lite", "tests"], cwd=REPO, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stdout[-3000:]

@@ -7,8 +7,7 @@ import torch
 
 from popsan_lite import PopSAN
 from popsan_lite.neuromorphic.energy import dnn_energy_uj, loihi_energy_uj, mlp_macs
-from popsan_lite.neuromorphic.loihi import (UV_LIMIT, LoihiOptions, LoihiPopSAN, MappedLayer, integer_decay,
-                               map_layer)
+from popsan_lite.neuromorphic.loihi import UV_LIMIT, LoihiOptions, LoihiPopSAN, MappedLayer, integer_decay, map_layer
 from popsan_lite.neuromorphic.nir import from_nir, to_nir
 
 

@@ -46,7 +46,8 @@ def test_notebook_executes_in_smoke_mode(path, tmp_path, tmp_path_factory, monke
     for i, cell in enumerate(nb.cells):  # every figure a cell shows reaches the reader
         if cell.cell_type == "code" and "plt.show()" in cell.source:
             images = [o for o in cell.outputs if "image/png" in o.get("data", {})]
-            assert images, f"cell {i} calls plt.show() but displayed no figure"
+            skipped = any("is not installed: pip install" in o.get("text", "") for o in cell.outputs)
+            assert images or skipped, f"cell {i} calls plt.show() but displayed no figure (nor said which extra it lacks)"
     executed = tmp_path_factory.getbasetemp() / "executed_notebooks"  # the site test renders these
     executed.mkdir(exist_ok=True)
     nbformat.write(nb, executed / path.name)

@@ -188,7 +188,7 @@ def test_resume_refuses_a_flag_that_would_change_the_run(tmp_path, capsys):
 def test_best_policy_is_the_actor_of_the_best_evaluation(tmp_path, monkeypatch):
     from popsan_lite.rl import runs
     scores = iter([-100.0, -50.0, -300.0])  # best at the second evaluation
-    monkeypatch.setattr(runs, "evaluate", lambda *a, **k: np.array([next(scores)]))
+    monkeypatch.setattr(runs, "evaluate", lambda *a, scores=scores, **k: np.array([next(scores)]))
     train(tiny_td3(steps=900), tmp_path / "r", progress=False)
     best, final = load_run(tmp_path / "r", "best"), load_run(tmp_path / "r", "final")
     assert (best.step, best.mean_return, final.step, final.mean_return) == (600, -50.0, 900, -300.0)
@@ -304,7 +304,7 @@ def test_loihi_and_convert_deploy_the_best_policy_by_default(tmp_path, monkeypat
     from popsan_lite.rl import runs
     for actor in ("popsan", "popmlp"):
         scores = iter([-100.0, -50.0, -300.0])  # best at the second of three evaluations
-        monkeypatch.setattr(runs, "evaluate", lambda *a, **k: np.array([next(scores)]))
+        monkeypatch.setattr(runs, "evaluate", lambda *a, scores=scores, **k: np.array([next(scores)]))
         train(tiny_td3(actor, steps=900), tmp_path / actor, progress=False)
     monkeypatch.undo()
     chip = loihi_report(tmp_path / "popsan", episodes=1)

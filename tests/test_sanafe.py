@@ -3,14 +3,13 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from popsan_lite.neuromorphic.loihi import LoihiOptions, LoihiPopSAN
 
 pytest.importorskip("sanafe")
-from popsan_lite.neuromorphic.sanafe_chip import SanafeLoihi, unit_costs  # noqa: E402
+from test_loihi import strong_single_neuron_net, trained_like
 
-from test_loihi import strong_single_neuron_net, trained_like  # noqa: E402
+from popsan_lite.neuromorphic.sanafe_chip import SanafeLoihi, unit_costs
 
 
 def test_hand_case_fires_after_its_window_on_sanafe_too():

@@ -18,8 +18,8 @@ import pytest
 import torch
 
 from popsan_lite.cli import main
-from popsan_lite.rl.config import UsageError, make_config
 from popsan_lite.rl.algorithms import build_agent
+from popsan_lite.rl.config import UsageError, make_config
 from popsan_lite.rl.envs import EnvSpec
 from popsan_lite.rl.policy import load_run
 from popsan_lite.rl.runs import Run, load_checkpoint
@@ -229,6 +229,7 @@ def test_asymmetric_action_bounds_are_rescaled(tmp_path):
 def test_missing_mujoco_is_reported(monkeypatch):
     import gymnasium as gym
     from gymnasium import error
+
     from popsan_lite.rl.envs import make_env
 
     def fake_make(*args, **kwargs):

@@ -73,7 +73,7 @@ class LoihiOptions:
     stagger: bool = True  # with delays: start each layer one step after the one before
 
     @classmethod
-    def float_reference(cls) -> "LoihiOptions":
+    def float_reference(cls) -> LoihiOptions:
         return cls(False, False, False, False, False)
 
 
@@ -138,7 +138,7 @@ class LoihiPopSAN:
         self.count_every_step, self.count_zero_weights = count_every_step, count_zero_weights
         opts = net.snn.options
         check_hard_reset(opts["reset"], "the Loihi mapping")
-        f64 = lambda t: t.detach().cpu().double().numpy()  # noqa: E731
+        f64 = lambda t: t.detach().cpu().double().numpy()
         self.T, self.obs_dim = net.timesteps, net.obs_dim
         self.mu, self.sigma, self.eps = f64(net.encoder.mu), f64(net.encoder.sigma), net.encoder.eps
         self.encoding = encoding or net.encoder.encoding  # the deployed encoder (see the module docstring)

@@ -45,7 +45,7 @@ def to_nir(net: PopSAN, dt: float = DEFAULT_DT):
 
     if not dt > 0:
         raise ValueError(f"dt must be a positive number of seconds, got {dt}")
-    f32 = lambda t: t.detach().cpu().numpy().astype(np.float32)  # noqa: E731
+    f32 = lambda t: t.detach().cpu().numpy().astype(np.float32)
     opts = net.snn.options
     check_hard_reset(opts["reset"], "NIR export (reset to v_reset = 0)")
     tau_syn, tau_mem = dt / (1.0 - opts["d_c"]), dt / (1.0 - opts["d_v"])

@@ -112,8 +112,9 @@ def loihi_architecture(input_units: int):
 
 def unit_costs() -> dict:
     """Per-event energies (J) and latencies (s) of SANA-FE's Loihi architecture, read from its file."""
-    import yaml
     from importlib.resources import files
+
+    import yaml
     arch = yaml.safe_load((files("sanafe.examples") / "loihi.yaml").read_text())["architecture"]
     tile = arch["tile"][0]
     core = tile["core"][0]
@@ -214,7 +215,7 @@ class SanafeLoihi:
             n.set_attributes(soma_hw_name=f"loihi_inputs[{self.n_in + k}]")
             n.map_to_core(cores[0])
         core = 0
-        for group, size in zip(layers, self.sizes):
+        for group, _size in zip(layers, self.sizes):
             core += 1
             used = 0
             for n in group:

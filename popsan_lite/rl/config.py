@@ -203,7 +203,7 @@ class TrainConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "TrainConfig":
+    def from_dict(cls, d: dict) -> TrainConfig:
         """A saved config (``config.json``). Values of options the run does not use are dropped:
         configs written before those options were refused carry placeholders there."""
         unknown = set(d) - set(FIELDS)

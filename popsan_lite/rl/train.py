@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import torch
 
-from ..version import __version__
 from ..snn.networks import ObsNormalizer
+from ..version import __version__
 from .algorithms import LOOPS, build_agent
 from .config import TrainConfig, UsageError, resume_config
 from .envs import env_spec, make_env

@@ -38,7 +38,7 @@ class NumpyPopSAN:
                              "for probabilistic encoding")
         opts = net.snn.options
         check_hard_reset(opts["reset"], "NumpyPopSAN")
-        f32 = lambda t: t.detach().cpu().numpy().astype(np.float32)  # noqa: E731
+        f32 = lambda t: t.detach().cpu().numpy().astype(np.float32)
         self.obs_dim, self.T = net.obs_dim, net.timesteps
         self.mu, self.sigma = f32(net.encoder.mu), f32(net.encoder.sigma)
         self.theta = np.float32(1.0 - net.encoder.eps)

@@ -93,14 +93,14 @@ def speed(quick: bool = False, threads_list=(1, 2)) -> dict:
         torch.manual_seed(0)
         row = {}
         a, b = torch.randn(100, 256), torch.randn(256, 256)
-        gemm = calls_per_second(lambda: a @ b, seconds / 3, 50) * 2 * 100 * 256 * 256
+        gemm = calls_per_second(lambda a=a, b=b: a @ b, seconds / 3, 50) * 2 * 100 * 256 * 256
         row["gemm_gflops_100x256x256"] = round(gemm / 1e9, 1)
         batch = {"obs": torch.randn(100, 17), "act": torch.rand(100, 6) * 2 - 1, "rew": torch.randn(100),
                  "next_obs": torch.randn(100, 17), "done": torch.zeros(100)}
         for actor, backward in (("popsan", "manual"), ("popsan", "autograd"), ("mlp", "manual")):
             cfg = make_config("td3", actor, "HalfCheetah-v5", **({"backward": backward} if actor == "popsan" else {}))
             agent = TD3(cfg, spec)
-            rate = calls_per_second(lambda: agent.update(batch), seconds)
+            rate = calls_per_second(lambda agent=agent, batch=batch: agent.update(batch), seconds)
             name = "popsan" if backward == "manual" else "popsan_reference"
             name = "mlp" if actor == "mlp" else name
             row[f"{name}_td3_updates_per_s"] = round(rate, 1)
@@ -109,11 +109,11 @@ def speed(quick: bool = False, threads_list=(1, 2)) -> dict:
                 row[f"{name}_update_fraction_of_gemm_ceiling"] = round(rate / ceiling, 3)
             one, many = torch.randn(1, 17), torch.randn(1000, 17)
             with torch.no_grad():
-                row[f"{name}_torch_single_inferences_per_s"] = round(calls_per_second(lambda: agent.actor(one), seconds), 1)
-                row[f"{name}_batched_inferences_per_s_b1000"] = round(1000 * calls_per_second(lambda: agent.actor(many), seconds), 1)
+                row[f"{name}_torch_single_inferences_per_s"] = round(calls_per_second(lambda agent=agent, one=one: agent.actor(one), seconds), 1)
+                row[f"{name}_batched_inferences_per_s_b1000"] = round(1000 * calls_per_second(lambda agent=agent, many=many: agent.actor(many), seconds), 1)
             if name == "popsan":  # the deployment path for one observation (inference.NumpyPopSAN)
                 fast, o = NumpyPopSAN(agent.actor), one[0].numpy()
-                row["popsan_single_inferences_per_s"] = round(calls_per_second(lambda: fast(o), seconds), 1)
+                row["popsan_single_inferences_per_s"] = round(calls_per_second(lambda fast=fast, o=o: fast(o), seconds), 1)
         row["mlp_single_inferences_per_s"] = row["mlp_torch_single_inferences_per_s"]
         row["popsan_update_time_over_mlp"] = round(row["mlp_td3_updates_per_s"] / row["popsan_td3_updates_per_s"], 2)
         row["popsan_fused_over_reference_updates"] = round(
