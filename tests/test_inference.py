@@ -42,7 +42,7 @@ def test_raw_output_and_refusals():
 
 
 def test_agent_fast_path_follows_every_weight_change():
-    """The NumPy copy is keyed on the parameters' version counters: weights changed anywhere (an
+    """The NumPy copy is rebuilt after every update() and when a version counter moves: weights changed anywhere (an
     update, an in-place edit outside update(), load_state_dict) reach the next action."""
     torch.manual_seed(0)
     spec = EnvSpec("Pendulum-v1", 3, 1, 2.0, 200)
@@ -71,3 +71,41 @@ def test_agent_fast_path_follows_every_weight_change():
     assert not torch.equal(fast4, fast3) and torch.allclose(fast4, ref4, atol=1e-6)
     with pytest.raises(ValueError, match="NaN"):
         agent.act(torch.tensor([[0.0, float("nan"), 0.0]]), deterministic=True)
+
+
+def fused_adam_batch(algo, n=8):
+    if algo == "ppo":
+        return {"obs": torch.randn(n, 3), "act": torch.rand(n, 1), "logp": torch.zeros(n), "adv": torch.randn(n),
+                "ret": torch.randn(n)}
+    return {"obs": torch.randn(n, 3), "act": torch.rand(n, 1), "rew": torch.randn(n), "next_obs": torch.randn(n, 3),
+            "done": torch.zeros(n)}
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac", "ppo"])
+def test_a_plain_fused_adam_reaches_the_next_action(algo):
+    """Any optimiser, not only the package's own: a plain ``torch.optim.Adam(fused=True)`` (whose
+    steps move no version counter) put in place of the actor's, stepped by ``update()``."""
+    from popsan_lite.rl.algorithms import AGENTS
+
+    torch.manual_seed(0)
+    spec = EnvSpec("Pendulum-v1", 3, 1, 2.0, 200)
+    extra = {"batch_size": 8, "rollout_steps": 8, "num_envs": 1} if algo == "ppo" else {}
+    agent = AGENTS[algo](make_config(algo, "popsan", hidden=(32, 32), actor_lr=1e-2, **extra), spec)
+    net = agent.actor.mean_net if algo == "sac" else agent.actor
+    params = [*agent.actor.parameters(), *([agent.log_std] if algo == "ppo" else [])]
+    agent.actor_opt = agent.parts["actor_opt"] = torch.optim.Adam(params, lr=1e-2, fused=True)
+    s = torch.randn(1, 3)
+
+    def both():
+        with torch.no_grad():
+            ref = net(s)
+            return agent.act(s, deterministic=True), (2.0 * torch.tanh(ref) if algo == "sac" else ref)
+    before, _ = both()
+    versions = [p._version for p in net.parameters()]
+    batch = fused_adam_batch(algo)
+    for _ in range(2):  # TD3's policy delay: the second update steps the actor
+        agent.update(batch)
+    assert [p._version for p in net.parameters()] == versions  # the fused step moved no counter
+    after, ref = both()
+    assert not torch.allclose(after, before, atol=1e-5)  # the weights moved, and so did the action
+    assert torch.allclose(after, ref, atol=1e-6)  # to what the network now computes

@@ -6,8 +6,8 @@ import math
 
 import torch
 from torch import nn
-from torch.autograd.graph import increment_version
 
+from ..snn.inference import SingleObservationPath
 from ..snn.networks import MLPActor, PopMLPActor, PopSAN
 from ..snn.ratesan import RateSAN
 from .config import SPIKING, TrainConfig
@@ -34,16 +34,9 @@ def make_actor(cfg: TrainConfig, spec: EnvSpec, output: str = "tanh") -> nn.Modu
 
 
 def adam(params, lr: float | None = None) -> torch.optim.Adam:
-    """Adam with the fused multi-tensor kernel (the same update rule, far fewer small ops).
-
-    The fused kernel updates parameters in place without bumping their autograd version
-    counters; a step hook bumps them, so that ``snn.inference.SingleObservationPath`` (and
-    anything else keyed on ``Tensor._version``) sees every optimiser step."""
+    """Adam with the fused multi-tensor kernel (the same update rule, far fewer small ops)."""
     kwargs = {} if lr is None else {"lr": lr}
-    opt = torch.optim.Adam(params, fused=True, **kwargs)
-    opt.register_step_post_hook(
-        lambda o, args, kw: increment_version([p for g in o.param_groups for p in g["params"]]))
-    return opt
+    return torch.optim.Adam(params, fused=True, **kwargs)
 
 
 @torch.no_grad()
@@ -62,14 +55,39 @@ def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor
 class Agent:
     """Base class. Subclasses fill ``self.parts`` (name -> module or optimiser) and implement
     ``act(obs, deterministic)`` on normalised observations and ``update(batch) -> info``, where
-    ``info`` holds the losses and statistics as detached tensors (``metrics.csv``)."""
+    ``info`` holds the losses and statistics as detached tensors (``metrics.csv``).
+
+    Acting on one observation runs through ``acting_path(net)`` (a NumPy copy of a PopSAN,
+    ``snn/inference.py``). Every subclass's ``update`` is wrapped so that it ends by refreshing
+    those copies: whichever optimiser made the step (fused kernels do not move the parameters'
+    version counters), the next action uses the new weights."""
 
     parts: dict
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "update" in cls.__dict__:
+            step = cls.__dict__["update"]
+
+            def update(self, *args, **kw):
+                info = step(self, *args, **kw)
+                for path in self.acting_paths:
+                    path.refresh()
+                return info
+            update.__doc__, update.__name__, update.__wrapped__ = step.__doc__, "update", step
+            cls.update = update
 
     def __init__(self, cfg: TrainConfig, spec: EnvSpec):
         self.cfg, self.spec = cfg, spec
         self.device = torch.device(cfg.device)
         self.parts = {}
+        self.acting_paths: list[SingleObservationPath] = []
+
+    def acting_path(self, net: nn.Module) -> SingleObservationPath:
+        """``net``'s single-observation path, refreshed after every ``update``."""
+        path = SingleObservationPath(net)
+        self.acting_paths.append(path)
+        return path
 
     def state_dict(self, optimisers: bool = True) -> dict:
         return {name: part.state_dict() for name, part in self.parts.items()

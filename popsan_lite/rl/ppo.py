@@ -34,7 +34,6 @@ import math
 
 import torch
 
-from ..snn.inference import SingleObservationPath
 from ..snn.networks import VCritic
 from .agent import Agent, adam, gaussian_log_prob, make_actor
 
@@ -63,7 +62,7 @@ class PPO(Agent):
         self.critic = VCritic(spec.obs_dim, cfg.hidden).to(dev)
         self.actor_opt = adam([*self.actor_.parameters(), self.log_std], cfg.actor_lr)
         self.critic_opt = adam(self.critic.parameters(), cfg.critic_lr)
-        self.fast_actor = SingleObservationPath(self.actor_)
+        self.fast_actor = self.acting_path(self.actor_)
         self.parts = {"actor": self.actor_, "critic": self.critic,
                       "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
 

@@ -34,7 +34,6 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..snn.inference import SingleObservationPath
 from ..snn.networks import QCritic, check_obs, mlp
 from .agent import Agent, adam, gaussian_log_prob, make_actor, polyak_update
 from .config import SPIKING
@@ -105,7 +104,7 @@ class SAC(Agent):
         self.qs_targ = copy.deepcopy(self.qs).requires_grad_(False)
         self.actor_opt = adam(self.actor_.param_groups(cfg))
         self.critic_opt = adam(self.qs.parameters(), cfg.critic_lr)
-        self.fast_mean = SingleObservationPath(self.actor_.mean_net) if self.actor_.separate_log_std else None
+        self.fast_mean = self.acting_path(self.actor_.mean_net) if self.actor_.separate_log_std else None
         self.parts = {"actor": self.actor_, "critics": self.qs, "critics_targ": self.qs_targ,
                       "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
 

@@ -36,7 +36,6 @@ import copy
 import torch
 import torch.nn.functional as F
 
-from ..snn.inference import SingleObservationPath
 from ..snn.networks import QCritic
 from .agent import Agent, adam, make_actor, polyak_update
 
@@ -53,7 +52,7 @@ class TD3(Agent):
         self.actor_opt = adam(self.actor_.parameters(), cfg.actor_lr)
         self.critic_opt = adam(self.qs.parameters(), cfg.critic_lr)
         self.n_updates = 0
-        self.fast_actor = SingleObservationPath(self.actor_)
+        self.fast_actor = self.acting_path(self.actor_)
         self.parts = {"actor": self.actor_, "actor_targ": self.actor_targ, "critics": self.qs,
                       "critics_targ": self.qs_targ, "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
 

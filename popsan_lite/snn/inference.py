@@ -12,13 +12,12 @@ tolerance against the torch path on many observations. Deterministic encoding
 only: probabilistic encoding draws random numbers, which is what the torch path is for.
 
 ``SingleObservationPath(net)`` is what the agents act through: ``path(obs)`` equals ``net(obs)``
-and uses a ``NumpyPopSAN`` copy for a single CPU observation. The copy is keyed on the version
-counters of the parameters it was made from (``Tensor._version``, bumped by every in-place
-change: optimiser steps, ``load_state_dict``, ``copy_``, Polyak averaging), so it is rebuilt
-whenever any weight changed, whoever changed it: stale weights are impossible by construction.
-(The package's optimisers bump the counters explicitly, since PyTorch's fused Adam does not;
-see ``rl/agent.adam``. Writes through ``param.data`` bypass autograd's counters and are never
-used in this package.)
+and uses a ``NumpyPopSAN`` copy for a single CPU observation. The copy is rebuilt when it may be
+stale: after ``refresh()``, which every agent calls at the end of every ``update()`` whatever
+optimiser made the step (``rl/agent.Agent``), and whenever the version counter of a parameter
+it was made from moved (``Tensor._version``: a manual in-place edit, ``load_state_dict``,
+``copy_``, Polyak averaging). (A copy, not views of the parameters: NumPy multiplies a transposed
+view five times slower than the contiguous copy, measured on the 256 x 256 hidden layer.)
 """
 from __future__ import annotations
 
@@ -98,13 +97,18 @@ class NumpyPopSAN:
 
 class SingleObservationPath:
     """``path(obs) == net(obs)``, through a ``NumpyPopSAN`` copy where that applies; the copy is
-    rebuilt whenever a parameter of ``net`` changed since it was made (their version counters)."""
+    rebuilt after ``refresh()`` and whenever a parameter's version counter moved since it was made."""
 
     def __init__(self, net: torch.nn.Module):
         self.net, self._copy, self._key = net, None, None
         self._params = list(net.parameters())  # the tensors themselves: load_state_dict copies into them
         # a network's type and reset rule never change; its encoder's mode may (checked at every call)
         self._encoder = net.encoder if isinstance(net, PopSAN) and net.snn.options["reset"] == "hard" else None
+
+    def refresh(self) -> None:
+        """The weights may have changed in a way no version counter shows (a fused optimiser step):
+        build the copy again at the next call."""
+        self._copy = None
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         net = self.net
@@ -113,7 +117,7 @@ class SingleObservationPath:
             return net(obs)
         check_obs(obs, net.obs_dim, "PopSAN")
         key = tuple(p._version for p in self._params)
-        if key != self._key:
+        if key != self._key or self._copy is None:
             self._copy, self._key = NumpyPopSAN(net), key
         return torch.from_numpy(self._copy(obs[0].numpy())).unsqueeze(0)
 
