@@ -243,9 +243,12 @@ def main(argv=None) -> int:
             if args.dry_run:
                 print(sweep.format_dry_run(sweep.dry_run(sweep.load_spec(args.spec), Path(args.out))))
                 return 0
-            summary = sweep.sweep(args.spec, args.out, args.backend, args.workers, args.threads, not args.quiet,
-                                  args.cpus_per_run, args.gpus_per_run, args.address, args.partition, args.time_min,
-                                  args.parallelism, args.slurm_local, args.device)
+            opts = sweep.SweepOptions(
+                backend=args.backend, workers=args.workers, threads=args.threads, progress=not args.quiet,
+                cpus_per_run=args.cpus_per_run, gpus_per_run=args.gpus_per_run, address=args.address,
+                partition=args.partition, time_min=args.time_min, parallelism=args.parallelism,
+                slurm_local=args.slurm_local, device=args.device)
+            summary = sweep.sweep(args.spec, args.out, opts)
             print(sweep.format_summary(summary))
             return 1 if summary["failed"] else 0
         elif args.command == "site":

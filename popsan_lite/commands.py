@@ -19,19 +19,15 @@ import numpy as np
 import torch
 
 from .neuromorphic import energy, loihi, nir
+from .rl.artifacts import POLICY, conversion_result, loihi_result
 from .rl.config import UsageError, make_config
-from .rl.envs import EVAL_STREAM, episode_seed, make_env
+from .rl.evaluation import evaluation_seeds, held_out_seeds
 from .rl.policy import load_run
-from .rl.runs import CHECKPOINT, atomic_write_bytes, evaluate, load_checkpoint, write_json
+from .rl.runs import CHECKPOINT, atomic_write_bytes, load_checkpoint, write_json
 from .rl.train import train
 from .snn.inference import NumpyPopSAN, calls_per_second, numpy_policy
 from .snn.networks import MLPActor
 from .study import conversion
-
-
-def result_name(stem: str, policy: str) -> str:
-    """File name of a result kept in the run folder: the best policy's plainly, the final one's marked."""
-    return f"{stem}.json" if policy == "best" else f"{stem}_{policy}.json"
 
 
 def evaluate_run(run_dir, episodes: int = 10, seed: int | None = None, policy: str = "best") -> dict:
@@ -62,17 +58,10 @@ def loihi_report(run_dir, episodes: int = 10, options: loihi.LoihiOptions | None
     cfg = pol.cfg
     sim = loihi.LoihiPopSAN(net, options, seed=cfg.seed)
 
-    def act_float(obs):
-        with torch.no_grad():
-            return post(net(pol.observe(obs))[0].numpy())
-
-    def act_loihi(obs):
-        return post(sim(pol.observe(obs)[0].numpy())[0]).astype(np.float32)
-
     torch.manual_seed(cfg.seed)
+    float_returns = pol.evaluate(episodes, act=pol.act_fn(net, post))
+    loihi_returns = pol.evaluate(episodes, act=pol.act_fn(sim, post))
     env = pol.make_env()
-    float_returns = evaluate(act_float, env, episodes, cfg.seed)
-    loihi_returns = evaluate(act_loihi, env, episodes, cfg.seed)
     obs, _ = env.reset(seed=0)
     speed = sim.inferences_per_second(pol.observe(obs)[0].numpy(), seconds=1.0)
     env.close()
@@ -86,7 +75,7 @@ def loihi_report(run_dir, episodes: int = 10, options: loihi.LoihiOptions | None
               "overflows": {"current_wraps": c.current_wraps, "voltage_saturations": c.voltage_saturations},
               "simulator_inferences_per_second": round(speed, 1)}
     if sim.opt == loihi.LoihiOptions() and encoder == "deterministic":  # the deployed chip: kept for `report`
-        write_json(Path(run_dir) / result_name("loihi", policy), result)
+        write_json(Path(run_dir) / loihi_result(policy), result)
     return result
 
 
@@ -115,16 +104,13 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
     sim = loihi.LoihiPopSAN(net, seed=cfg.seed)
     recorded = []  # the encoder spikes of every inference, for the second model
 
-    def act(obs):
-        s = pol.observe(obs)[0].numpy()
+    def chip(s):  # the simulated chip, keeping each inference's encoder spikes for SANA-FE
         x = sim.encode(s[None])
         if backend == "sanafe":
             recorded.append(x[:, 0])
-        return post(sim.run(s, spikes=x)["actions"][0]).astype(np.float32)
+        return sim.run(s, spikes=x)["actions"]
 
-    env = pol.make_env()
-    returns = evaluate(act, env, episodes, cfg.seed)
-    env.close()
+    returns = pol.evaluate(episodes, act=pol.act_fn(chip, post))
     per_inf = sim.counters.per_inference()
     popsan_uj = energy.loihi_energy_uj(per_inf)
     macs = energy.mlp_macs(spec.obs_dim, spec.act_dim, cfg.hidden)
@@ -221,26 +207,20 @@ def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int 
         raise UsageError(f"--reset must be hard or soft, got {reset!r}")
     actor = pol.agent.actor
     maxima = conversion.activation_maxima(actor, training_observations(run_dir, pol.normalizer))
-    env = pol.make_env()
 
-    def returns(net, seeds=None):
-        def act(o):
-            with torch.no_grad():
-                return net(pol.observe(o))[0].numpy()
-        return evaluate(act, env, episodes, cfg.seed, seeds=seeds)
+    def returns(net, seeds=None):  # the factor is chosen on the evaluation seeds, reported on held-out ones
+        return pol.evaluate(episodes, seeds=seeds, act=pol.act_fn(net))
 
     dnn = returns(actor)
     best, search = conversion.grid_search(actor, maxima, returns, timesteps, reset, factors)
-    held_out_seeds = [episode_seed(cfg.seed + 1_000_003, EVAL_STREAM, i) for i in range(episodes)]
-    held = returns(conversion.convert(actor, maxima, best, timesteps, reset), held_out_seeds)
-    env.close()
+    held = returns(conversion.convert(actor, maxima, best, timesteps, reset), held_out_seeds(cfg.seed, episodes))
     result = {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "timesteps": timesteps, "reset": reset,
               "episodes": episodes, **pol.describe(), "activation_maxima": [round(m, 4) for m in maxima],
               "factor": best, "mean_return": float(search[best].mean()), "std_return": float(search[best].std()),
               "held_out_mean_return": float(held.mean()), "held_out_std_return": float(held.std()),
               "dnn_mean_return": float(dnn.mean()),
               "grid": {str(g): round(float(r.mean()), 2) for g, r in search.items()}}
-    write_json(Path(run_dir) / result_name(f"conversion_T{timesteps}_{reset}", policy), result)
+    write_json(Path(run_dir) / conversion_result(timesteps, reset, policy), result)
     return result
 
 
@@ -262,8 +242,8 @@ def episode_activity(run_dir, episodes: int = 3, policy: str = "best") -> dict:
     net, post = pol.popsan("episode_activity")
     env = pol.make_env()
     rates, actions = [], []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=episode_seed(pol.cfg.seed, EVAL_STREAM, i))
+    for seed in evaluation_seeds(pol.cfg.seed, episodes):
+        obs, _ = env.reset(seed=seed)
         done = False
         while not done:
             a, spikes = net(pol.observe(obs), return_spikes=True)
@@ -297,7 +277,7 @@ def shipped_run(name: str, retrain: bool = False, smoke: bool = False, out_root=
     if name not in SHIPPED:
         raise UsageError(f"no shipped checkpoint named {name!r}; the shipped ones are {', '.join(SHIPPED)}")
     path = CHECKPOINTS / name
-    if not retrain and (path / "policy.pt").exists():
+    if not retrain and (path / POLICY).exists():
         return path
     opts = dict(SHIPPED[name])
     env, time_needed = opts.pop("env"), opts.pop("time")
@@ -326,15 +306,15 @@ def rollout_frames(run_dir, policy: str = "best", chip: bool = False, episode: i
     if chip:
         net, post = deployed_popsan(pol, "rollout --loihi", "deterministic")
         sim = loihi.LoihiPopSAN(net, seed=pol.cfg.seed)
-        act = lambda o: post(sim(pol.observe(o)[0].numpy())[0]).astype(np.float32)
+        act = pol.act_fn(sim, post)
     else:
         act = pol.act
     kwargs = {"render_mode": "rgb_array"}
     if pol.cfg.env.split("-")[0] in ("HalfCheetah", "Hopper", "Walker2d", "Ant", "InvertedPendulum",
                                      "InvertedDoublePendulum", "Humanoid", "Swimmer", "Reacher", "Pusher"):
         kwargs.update(width=size, height=size)
-    env = make_env(pol.cfg.env, pol.cfg.max_ep_len, **kwargs)
-    obs, _ = env.reset(seed=episode_seed(pol.cfg.seed, EVAL_STREAM, episode))
+    env = pol.make_env(**kwargs)
+    obs, _ = env.reset(seed=evaluation_seeds(pol.cfg.seed, episode + 1)[episode])
     try:
         frames, total = [env.render()], 0.0
     except (ImportError, RuntimeError, OSError, AttributeError) as exc:  # no GL context, no pygame, ...

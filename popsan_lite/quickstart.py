@@ -11,6 +11,7 @@ import json
 import time
 from pathlib import Path
 
+from .rl.artifacts import CHECKPOINT
 from .rl.config import make_config
 from .rl.train import train
 
@@ -23,7 +24,7 @@ def quickstart(out="runs/quickstart", threads: int = 2) -> int:
                       eval_every=2_000, eval_episodes=10, threads=threads)
     print(f"Training PopSAN-TD3 on {ENV} for {STEPS:,} steps (paper hyperparameters, {threads} threads) into {out}/")
     start = time.perf_counter()
-    resume = (out / "checkpoint.pt").exists()
+    resume = (out / CHECKPOINT).exists()
     summary = train(cfg if not resume else None, out, resume=resume,
                     command=f"python -m popsan_lite quickstart --out {out} --threads {threads}")
     minutes = (time.perf_counter() - start) / 60

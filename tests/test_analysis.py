@@ -2,12 +2,14 @@
 import csv
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from popsan_lite.rl.config import make_config
+from popsan_lite.rl.artifacts import file_sha256
+from popsan_lite.rl.config import UsageError, make_config
 from popsan_lite.snn.coding import PopulationEncoder
 from popsan_lite.snn.ratesan import RateSAN
 from popsan_lite.study.analysis import encoder_separation, receptive_fields, scott_bandwidth
@@ -129,7 +131,15 @@ def write_run(root, name, algo, actor, env, seed, rows, **cfg):
         w.writerow(["step", "mean_return", "std_return", "episodes", "wall_seconds"])
         for step, ret in rows:
             w.writerow([step, ret, 0.0, 10, 1.0])
+    for policy in ("best_policy.pt", "policy.pt"):  # stand-ins: what derived results record the hash of
+        (d / policy).write_bytes(f"{name} {policy}".encode())
     return d
+
+
+def made_from(d, policy="best"):
+    """The provenance fields a result made from run folder d's policy file records."""
+    return {"policy": policy, "policy_step": 10,
+            "policy_sha256": file_sha256(d / ("best_policy.pt" if policy == "best" else "policy.pt"))}
 
 
 def test_report_aggregation_exact_maxima_std_and_missing_cells(tmp_path):
@@ -177,17 +187,19 @@ def test_report_rows_are_what_their_labels_say(tmp_path):
     m1 = write_run(tmp_path, "td3/m1", "td3", "popmlp", "Hopper-v5", 0, [(10, 10.0)])
     m2 = write_run(tmp_path, "td3/m2", "td3", "popmlp", "Hopper-v5", 10, [(10, 20.0)])
     s = write_run(tmp_path, "sac/m", "ddpg", "popmlp", "Hopper-v5", 0, [(10, 30.0)])
-    loihi = lambda v, T=5: json.dumps({"policy": "best", "timesteps": T, "reset": "hard", "options": {}, "loihi": {"mean_return": v}})
-    conv = lambda v, T, r: json.dumps({"policy": "best", "timesteps": T, "reset": r, "mean_return": v})
-    (a / "loihi.json").write_text(loihi(150.0))
-    (b / "loihi.json").write_text(loihi(250.0))
-    (f / "loihi.json").write_text(loihi(40.0))
-    (d / "loihi.json").write_text(loihi(60.0))
-    (m1 / "conversion_T5_hard.json").write_text(conv(11.0, 5, "hard"))
-    (m2 / "conversion_T5_hard.json").write_text(conv(13.0, 5, "hard"))
-    (m1 / "conversion_T15_soft.json").write_text(conv(17.0, 15, "soft"))
-    (s / "conversion_T5_hard.json").write_text(conv(5.0, 5, "hard"))
-    (m1 / "conversion_T5_hard_final.json").write_text(json.dumps({"policy": "final", "timesteps": 5, "reset": "hard", "mean_return": 1.0}))
+    loihi = lambda d, v, T=5: json.dumps({**made_from(d), "timesteps": T, "reset": "hard", "options": {},
+                                          "loihi": {"mean_return": v}})
+    conv = lambda d, v, T, r: json.dumps({**made_from(d), "timesteps": T, "reset": r, "mean_return": v})
+    (a / "loihi.json").write_text(loihi(a, 150.0))
+    (b / "loihi.json").write_text(loihi(b, 250.0))
+    (f / "loihi.json").write_text(loihi(f, 40.0))
+    (d / "loihi.json").write_text(loihi(d, 60.0))
+    (m1 / "conversion_T5_hard.json").write_text(conv(m1, 11.0, 5, "hard"))
+    (m2 / "conversion_T5_hard.json").write_text(conv(m2, 13.0, 5, "hard"))
+    (m1 / "conversion_T15_soft.json").write_text(conv(m1, 17.0, 15, "soft"))
+    (s / "conversion_T5_hard.json").write_text(conv(s, 5.0, 5, "hard"))
+    (m1 / "conversion_T5_hard_final.json").write_text(json.dumps({**made_from(m1, "final"), "timesteps": 5,
+                                                                  "reset": "hard", "mean_return": 1.0}))
     _, rows = table(find_runs(tmp_path))
     by = {r["method"]: r for r in rows}
     pop = by["TD3 PopSAN"]
@@ -228,3 +240,43 @@ def test_report_labels_every_non_default_hyperparameter(tmp_path):
     assert variant(make_config("td3", "ratesan", "Pendulum-v1")) == "RateSAN (T=5)"
     assert variant(make_config("td3", "popsan", "Pendulum-v1", fixed_encoder=True, out_pop=2)) == "PopSAN (out_pop=2, fixed encoder)"
     assert variant(make_config("td3", "mlp", "Pendulum-v1", hidden=(64, 64))) == "deep actor (hidden=(64, 64))"
+
+
+def test_report_leaves_out_stale_and_damaged_results_and_folders_and_names_each(tmp_path):
+    """A result made from a policy file that has since changed (the run was trained further), a
+    damaged result, a truncated config.json, a garbage or header-only progress.csv: every other
+    run is reported, and each of these is named with its reason."""
+    good = write_run(tmp_path, "good", "td3", "popsan", "Hopper-v5", 0, [(10, 100.0)])
+    other = write_run(tmp_path, "other", "td3", "popsan", "Hopper-v5", 10, [(10, 300.0)])
+    result = lambda d, v: json.dumps({**made_from(d), "timesteps": 5, "reset": "hard", "options": {},
+                                      "loihi": {"mean_return": v}})
+    (good / "loihi.json").write_text(result(good, 90.0))
+    (other / "loihi.json").write_text(result(other, 280.0))
+    (other / "best_policy.pt").write_bytes(b"a later best policy")  # trained further: loihi.json is stale
+    (good / "conversion_T5_hard.json").write_text("{ truncated")
+    truncated = write_run(tmp_path, "truncated", "td3", "popsan", "Hopper-v5", 20, [(10, 1.0)])
+    (truncated / "config.json").write_text('{"algo": "td3", "act')
+    garbage = write_run(tmp_path, "garbage", "td3", "popsan", "Hopper-v5", 30, [(10, 1.0)])
+    (garbage / "progress.csv").write_bytes(bytes(range(256)) * 4)
+    write_run(tmp_path, "empty", "td3", "popsan", "Hopper-v5", 40, [])
+    out = write_report(tmp_path, tmp_path / "report")
+    assert out["runs"] == 2
+    reasons = {Path(s["path"]).relative_to(tmp_path).as_posix(): s["reason"] for s in out["skipped"]}
+    assert set(reasons) == {"other/loihi.json", "good/conversion_T5_hard.json", "truncated", "garbage", "empty"}
+    assert "best_policy.pt has changed" in reasons["other/loihi.json"] and "stale" in reasons["other/loihi.json"]
+    assert "config.json cannot be read" in reasons["truncated"]
+    assert "progress.csv cannot be read" in reasons["garbage"]
+    assert "no evaluation yet" in reasons["empty"]
+    md = (tmp_path / "report" / "table1.md").read_text()
+    assert "Left out (5)" in md and "`other/loihi.json`" in md
+    rows = {r["method"]: r for r in table(find_runs(tmp_path))[1]}
+    assert rows["TD3 PopSAN (5, H, Loihi)"]["Hopper-v5 seeds"] == "1"  # only the current result counts
+
+
+def test_report_out_must_be_a_writable_folder(tmp_path):
+    write_run(tmp_path, "a", "td3", "popsan", "Hopper-v5", 0, [(10, 1.0)])
+    (tmp_path / "file").write_text("")
+    with pytest.raises(UsageError, match="is a file, not a folder"):
+        write_report(tmp_path, tmp_path / "file")
+    with pytest.raises(UsageError, match="is not a folder; give report the folder"):
+        write_report(tmp_path / "missing", tmp_path / "out")

@@ -333,3 +333,72 @@ def test_shipped_checkpoints_load_and_retrain_loudly(tmp_path, capsys):
     assert load_run(out).cfg.env == "HalfCheetah-v5" and out == tmp_path / "hc_td3_popsan"
     with pytest.raises(UsageError, match="no shipped checkpoint named 'nope'; the shipped ones are ip_td3_popsan"):
         shipped_run("nope")
+
+
+# -- bad input and faults: each a sentence, nothing silently wrong (issue: every bad input a sentence)
+def test_a_checkpoint_copied_in_from_another_run_is_refused(tmp_path, capsys):
+    """Resuming would overwrite the folder's config.json and progress.csv with the other run's,
+    and loihi would deploy a PopSAN from a folder labelled mlp."""
+    import shutil
+
+    train(tiny_td3("popsan", steps=300), tmp_path / "popsan", progress=False)
+    train(tiny_td3("mlp", steps=300), tmp_path / "mlp", progress=False)
+    config_before = (tmp_path / "popsan" / "config.json").read_text()
+    progress_before = (tmp_path / "popsan" / "progress.csv").read_text()
+    shutil.copy(tmp_path / "mlp" / "checkpoint.pt", tmp_path / "popsan" / "checkpoint.pt")
+    err = one_sentence(capsys, 2, ["train", "--resume", "--out", str(tmp_path / "popsan"), "--steps", "600", "--quiet"])
+    assert "checkpoint.pt belongs to another run (td3-mlp on Pendulum-v1, seed 0)" in err
+    assert "config.json (td3-popsan on Pendulum-v1, seed 0)" in err
+    assert (tmp_path / "popsan" / "config.json").read_text() == config_before  # nothing was overwritten
+    assert (tmp_path / "popsan" / "progress.csv").read_text() == progress_before
+    shutil.copy(tmp_path / "mlp" / "best_policy.pt", tmp_path / "popsan" / "best_policy.pt")
+    with pytest.raises(UsageError, match="best_policy.pt belongs to another run"):
+        load_run(tmp_path / "popsan")
+
+
+def test_resume_of_a_missing_folder_creates_nothing(tmp_path, capsys):
+    err = one_sentence(capsys, 2, ["train", "--resume", "--out", str(tmp_path / "nosuch"), "--quiet"])
+    assert "does not exist" in err and not (tmp_path / "nosuch").exists()
+
+
+def test_random_bytes_are_damaged_not_malicious(tmp_path):
+    import os
+
+    train(tiny_td3(steps=300), tmp_path / "r", progress=False)
+    (tmp_path / "r" / "best_policy.pt").write_bytes(os.urandom(4096))
+    with pytest.raises(UsageError, match=r"best_policy.pt is damaged .*use policy.pt from the same folder instead "
+                                         r"\(--policy final\)$"):
+        load_run(tmp_path / "r")
+
+    class Runs:  # an object whose unpickling would run code
+        def __reduce__(self):
+            return (print, ("this ran",))
+    torch.save({"format": "popsan_lite/1", "x": Runs()}, tmp_path / "r" / "policy.pt")
+    with pytest.raises(UsageError, match="holds objects that would run code"):
+        load_run(tmp_path / "r", "final")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--target-noise", "nan"], "--target-noise must be a finite number, got nan"),
+    (["--act-noise", "nan"], "--act-noise must be a finite number, got nan"),
+    (["--noise-clip", "inf"], "--noise-clip must be a finite number, got inf"),
+    (["--algo", "sac", "--alpha", "nan"], "--alpha must be a finite number, got nan"),
+    (["--algo", "ppo", "--ent-coef", "nan"], "--ent-coef must be a finite number, got nan"),
+    (["--algo", "ppo", "--log-std-init", "1e9"], r"--log-std-init must lie in \[-20, 2\]"),
+    (["--algo", "ppo", "--log-std-init", "nan"], "--log-std-init must be a finite number"),
+    (["--seed", "-1"], r"--seed must lie in \[0, 2\^32 - 1\]"),
+    (["--seed", str(2**32 + 5)], r"--seed must lie in \[0, 2\^32 - 1\]"),
+    (["--batch-size", "5000", "--replay-size", "1000"], "--batch-size 5000 is larger than the replay buffer"),
+])
+def test_bad_numbers_are_refused_before_training(argv, message, tmp_path, capsys):
+    import re
+
+    err = one_sentence(capsys, 2, ["train", "--out", str(tmp_path / "r"), "--steps", "300", "--quiet", *argv])
+    assert re.search(message, err), err
+    assert not (tmp_path / "r" / "config.json").exists()
+
+
+def test_evaluate_with_a_negative_seed_is_one_sentence(tmp_path, capsys):
+    train(tiny_td3(steps=300), tmp_path / "r", progress=False)
+    err = one_sentence(capsys, 2, ["evaluate", str(tmp_path / "r"), "--seed", "-5", "--episodes", "1"])
+    assert "--seed must lie in [0, 2^32 - 1]" in err

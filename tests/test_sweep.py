@@ -156,3 +156,84 @@ def test_slurm_job_requeues_itself_and_resumes():
     task = sweep.expand(sweep.load_spec("smoke"))[0]
     again = job.checkpoint(task)  # what submitit calls on timeout or preemption
     assert again.function.root == "/tmp/x" and again.args == (task,)
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[[row]]\nname = "x"\nactor = "popsan"\nloihi = { episodez = 1 }\n', r"loihi in row 'x' has unknown option\(s\) \['episodez'\]"),
+    ('[[row]]\nname = "x"\nactor = "mlp"\nloihi = { episodes = 1 }\n', "row 'x' asks for loihi, which deploys a PopSAN"),
+    ('[[row]]\nname = "x"\nactor = "popsan"\nconvert = { timesteps = [5] }\n', "row 'x' asks for convert, which needs"),
+    ('[[row]]\nname = "x"\nactor = "popmlp"\nconvert = { reset = ["firm"] }\n', "convert.reset in row 'x' must be a list of hard / soft"),
+    ('[[row]]\nname = "x"\nactor = "popmlp"\nconvert = { episodes = 0 }\n', "convert.episodes in row 'x' must be a whole number"),
+    ('[[row]]\nname = "x"\nsteps = "three hundred"\n', "--steps must be a whole number, got 'three hundred'"),
+    ('[[row]]\nname = "x"\nsteps = 300.5\n', "--steps must be a whole number, got 300.5"),
+    ('[[row]]\nname = "x"\ntarget_noise = nan\n', "--target-noise must be a finite number, got nan"),
+    ('[grid]\nseed = []\n[[row]]\nname = "x"\n', r"seed = \[\] in row 'x' \(or \[grid\]\) is an empty axis"),
+])
+def test_the_whole_spec_is_checked_before_anything_runs(text, message, tmp_path):
+    """Post-step options, values and what cannot apply to a row are refused at --dry-run, in one sentence."""
+    spec = tmp_path / "bad.toml"
+    spec.write_text(text)
+    with pytest.raises(UsageError, match=message):
+        sweep.dry_run(sweep.load_spec(spec), tmp_path / "out")
+    with pytest.raises(UsageError, match=message):
+        sweep.sweep(spec, tmp_path / "out", progress=False)
+    assert not (tmp_path / "out").exists()  # nothing was written
+
+
+@pytest.mark.parametrize("option, value, message", [("workers", 0, "--workers must be a whole number of at least 1"),
+                                                    ("threads", 0, "--threads must be a whole number of at least 1"),
+                                                    ("backend", "mpi", "--backend must be one of local, ray, slurm")])
+def test_sweep_options_are_checked(option, value, message, tmp_path):
+    with pytest.raises(UsageError, match=message):
+        sweep.sweep("smoke", tmp_path, **{option: value})
+
+
+def test_a_second_sweep_over_one_folder_is_refused_with_the_holders_pid(tmp_path):
+    from popsan_lite.rl.runs import exclusive_lock
+
+    with exclusive_lock(tmp_path / sweep.SWEEP_LOCK, str):  # this process holds it, as a running sweep would
+        done = subprocess.run([sys.executable, "-m", "popsan_lite", "sweep", "smoke", "--out", str(tmp_path)],
+                              capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    assert f"is being swept by another process (pid {os.getpid()})" in done.stderr
+    assert "Traceback" not in done.stderr and not (tmp_path / "logs").exists()
+
+
+def fake_trained_run(root, task):
+    """A run folder that looks fully trained for ``task`` (progress at its steps, a checkpoint, policies)."""
+    folder = root / task.name
+    folder.mkdir(parents=True)
+    steps = task.config().steps
+    (folder / "progress.csv").write_text(f"step,mean_return,std_return,episodes,wall_seconds\n{steps},1.0,0.0,1,1.0\n")
+    for name in ("checkpoint.pt", "best_policy.pt", "policy.pt"):
+        (folder / name).write_bytes(f"{name} at step {steps}".encode())
+    return folder
+
+
+def test_a_post_step_whose_policy_changed_is_made_again(tmp_path):
+    """A conversion made from the best policy of an earlier sweep (the run was trained further
+    since) is stale: the sweep converts again; likewise a result made with other options."""
+    import json
+
+    from popsan_lite.rl.artifacts import file_sha256
+
+    task = next(t for t in sweep.expand(sweep.load_spec("smoke")) if t.convert)
+    folder = fake_trained_run(tmp_path, task)
+    (result_file, _, episodes), = sweep.post_steps(task)
+    made = {"policy": "best", "policy_step": 300, "episodes": episodes,
+            "policy_sha256": file_sha256(folder / "best_policy.pt")}
+    (folder / result_file).write_text(json.dumps(made))
+    assert sweep.state(tmp_path, task) == "done" and sweep.task_commands(tmp_path, task, 1) == []
+    (folder / "best_policy.pt").write_bytes(b"the best policy of a longer run")
+    assert sweep.state(tmp_path, task) == "trained"
+    assert [c[3] for c in sweep.task_commands(tmp_path, task, 1)] == ["convert"]
+    made["policy_sha256"] = file_sha256(folder / "best_policy.pt")
+    (folder / result_file).write_text(json.dumps({**made, "episodes": episodes + 1}))  # other options
+    assert sweep.state(tmp_path, task) == "trained"
+    (folder / result_file).write_text(json.dumps({k: v for k, v in made.items() if k != "policy_sha256"}))
+    assert sweep.state(tmp_path, task) == "trained"  # an old result that records no hash is not trusted
+    (folder / result_file).write_text(json.dumps(made))
+    assert sweep.state(tmp_path, task) == "done"
+    (folder / "progress.csv").write_text("step,mean_return,std_return,episodes,wall_seconds\n100,1.0,0.0,1,1.0\n")
+    cmds = sweep.task_commands(tmp_path, task, 1)  # training to do: every post-step runs after it
+    assert [c[3] for c in cmds] == ["train", "convert"]

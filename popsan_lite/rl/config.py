@@ -14,6 +14,9 @@ The resolved config is written to the run folder's ``config.json``.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
+import math
 import re
 from dataclasses import dataclass, field
 
@@ -25,8 +28,13 @@ ACTORS = ("popsan", "mlp", "ratesan", "popmlp")  # popmlp: deep actor with PopSA
 SPIKING = ("popsan", "ratesan")  # the one definition of "a spiking actor"
 POPULATION = ("popsan", "popmlp")  # actors with population encoder and decoder
 OFF_POLICY = ("td3", "ddpg", "sac")
-# Options that do not change what a run computes: a resumed run may change them.
-EXECUTION = ("threads", "device", "metrics_every")
+# What each field is, the one record of it (``option(kind=...)``), read by resume, the command line,
+# sweeps and the report:
+#   method       what is learned and how: a run that differs here is a different method (a Table 1 row)
+#   schedule     the budget, the seed and when things happen: the same method, run differently
+#   execution    where and how fast it runs, never what it computes: a resumed run may change it
+#   bookkeeping  written by the trainer (version, commit, command), never set by the user
+KINDS = ("method", "schedule", "execution", "bookkeeping")
 # Named option sets (``train --preset NAME``; explicit options override them).
 PRESETS = {
     # The authors' PPO schedule in popsan_lite's unit, environment steps: their script counts one step per step
@@ -48,12 +56,15 @@ def default_encoding(algo: str, env: str) -> str:
     return "deterministic"
 
 
-def option(help: str, default=None, *, resolve=None, used_by=None, why: str = "", choices=None, cli: bool = True):
+def option(help: str, default=None, *, resolve=None, used_by=None, why: str = "", choices=None,
+           kind: str = "method"):
     """A documented config field. ``resolve(algo, actor, env)`` gives a default that depends on
-    the run; ``used_by(algo, actor)`` says whether the run reads the field (``why`` says why not)."""
+    the run; ``used_by(algo, actor)`` says whether the run reads the field (``why`` says why not);
+    ``kind`` is one of ``KINDS``."""
+    assert kind in KINDS, kind
     conditional = resolve is not None or used_by is not None
     meta = {"help": help, "resolve": resolve or (lambda a, c, e: default), "used_by": used_by, "why": why,
-            "choices": choices, "cli": cli}
+            "choices": choices, "kind": kind, "cli": kind != "bookkeeping"}
     return field(default=None if conditional else default, metadata=meta)
 
 
@@ -90,21 +101,22 @@ class TrainConfig:
     actor: str = option("popsan: the spiking actor; mlp: the deep actor; ratesan: rate-coded spiking actor; "
                         "popmlp: deep actor with PopSAN's architecture, for conversion", "popsan", choices=ACTORS)
     env: str = option("gymnasium task id with a flat Box observation and bounded Box actions", "Pendulum-v1")
-    steps: int = option("environment steps to train for (the paper: 1M)", 1_000_000)
-    seed: int = option("random seed of the networks, exploration and episode resets (reference code: 0, 10, ..., 90)", 0)
-    device: str = option("torch device: cpu, cuda, cuda:N or mps", "cpu")
-    threads: int = option("torch CPU threads (torch.set_num_threads)", 1)
+    steps: int = option("environment steps to train for (the paper: 1M)", 1_000_000, kind="schedule")
+    seed: int = option("random seed of the networks, exploration and episode resets (reference code: 0, 10, ..., 90)",
+                       0, kind="schedule")
+    device: str = option("torch device: cpu, cuda, cuda:N or mps", "cpu", kind="execution")
+    threads: int = option("torch CPU threads (torch.set_num_threads)", 1, kind="execution")
     # -- common (supplementary Sec. 2) -------------------------------------------------------
     gamma: float = option("reward discount factor", 0.99)
     batch_size: int = option("minibatch size of every gradient step (PPO: of its minibatches)", 100)
-    max_ep_len: int = option("cap on the task's registered episode limit", 1000)
+    max_ep_len: int = option("cap on the task's registered episode limit", 1000, kind="schedule")
     normalize_obs: bool = option("running mean/std observation normaliser, clipped to [-3, 3] (PPO: the "
                                  "reference code's never updated; README Deviations)", True)
     hidden: tuple = option("hidden layer sizes of every actor and critic", (256, 256))
     # -- evaluation and logging (paper Sec. 3) ------------------------------------------------
-    eval_every: int = option("evaluate the deterministic policy every this many environment steps", 10_000)
-    eval_episodes: int = option("episodes per evaluation", 10)
-    metrics_every: int = option("write a metrics.csv row every this many gradient updates", 250)
+    eval_every: int = option("evaluate the deterministic policy every this many environment steps", 10_000, kind="schedule")
+    eval_episodes: int = option("episodes per evaluation", 10, kind="schedule")
+    metrics_every: int = option("write a metrics.csv row every this many gradient updates", 250, kind="execution")
     # -- learning rates ----------------------------------------------------------------------
     actor_lr: float = option("actor learning rate (PPO: with its log-std variable)",
                              resolve=lambda a, c, e: ({"ppo": 5e-6}.get(a, 1e-4) if c in SPIKING
@@ -118,11 +130,11 @@ class TrainConfig:
     polyak: float = option("target networks: theta_targ <- polyak theta_targ + (1 - polyak) theta",
                            resolve=lambda a, c, e: 0.995, used_by=_off_policy, why=NOT_OFF_POLICY)
     replay_size: int = option("replay buffer capacity (transitions)", resolve=lambda a, c, e: 1_000_000,
-                              used_by=_off_policy, why=NOT_OFF_POLICY)
+                              used_by=_off_policy, why=NOT_OFF_POLICY, kind="schedule")
     start_steps: int = option("uniform random actions for the first this many steps (reference code)",
-                              resolve=lambda a, c, e: 10_000, used_by=_off_policy, why=NOT_OFF_POLICY)
+                              resolve=lambda a, c, e: 10_000, used_by=_off_policy, why=NOT_OFF_POLICY, kind="schedule")
     update_after: int = option("no gradient updates before this many steps", resolve=lambda a, c, e: 1_000,
-                               used_by=_off_policy, why=NOT_OFF_POLICY)
+                               used_by=_off_policy, why=NOT_OFF_POLICY, kind="schedule")
     update_every: int = option("every this many steps, this many gradient updates", resolve=lambda a, c, e: 50,
                                used_by=_off_policy, why=NOT_OFF_POLICY)
     twin_critics: bool = option("two critics and the min over them (TD3's clipped double Q; SAC)",
@@ -172,9 +184,9 @@ class TrainConfig:
                                 "equations do (README Deviations)", resolve=lambda a, c, e: True,
                                 used_by=_spiking, why=NOT_SPIKING)
     # -- bookkeeping (written by the trainer) ------------------------------------------------
-    version: str = option("popsan_lite version", "", cli=False)
-    commit: str = option("git commit of the code that trained the run", "", cli=False)
-    command: str = option("the command line that started the run", "", cli=False)
+    version: str = option("popsan_lite version", "", kind="bookkeeping")
+    commit: str = option("git commit of the code that trained the run", "", kind="bookkeeping")
+    command: str = option("the command line that started the run", "", kind="bookkeeping")
 
     def __post_init__(self):
         if self.algo not in ALGOS:
@@ -221,6 +233,27 @@ class TrainConfig:
 FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
 
 
+def fields_of(*kinds: str) -> tuple[str, ...]:
+    """The names of the fields of these kinds (``KINDS``), in declaration order."""
+    return tuple(name for name, f in FIELDS.items() if f.metadata["kind"] in kinds)
+
+
+EXECUTION = fields_of("execution")  # a resumed run may change these
+NOT_A_VARIANT = fields_of("schedule", "execution", "bookkeeping")  # no method label in a report shows these
+
+
+def run_identity(cfg: TrainConfig) -> str:
+    """What makes a run this run: every method and schedule field but the budget (``steps`` may be
+    extended), hashed. A checkpoint, a policy file and a ``config.json`` of one run share it."""
+    d = cfg.to_dict()
+    keep = {k: d[k] for k in fields_of("method", "schedule") if k != "steps"}
+    return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def describe_run(cfg: TrainConfig) -> str:
+    return f"{cfg.algo}-{cfg.actor} on {cfg.env}, seed {cfg.seed}"
+
+
 def flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
@@ -255,10 +288,53 @@ def resume_config(saved: TrainConfig, given: dict, done_steps: int) -> TrainConf
 DEVICE = re.compile(r"^(cpu|mps|cuda(:\d+)?)$")
 
 
+SEED_MAX = 2**32 - 1  # NumPy's and gymnasium's seeds are unsigned 32-bit
+LOG_STD_RANGE = (-20.0, 2.0)  # the usual clamp of a Gaussian policy's log-std (Spinning Up's SAC)
+
+
+def check_seed(seed, option: str = "--seed") -> int:
+    """A seed NumPy and gymnasium take, or one sentence why not."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= SEED_MAX:
+        raise UsageError(f"{option} must lie in [0, 2^32 - 1] (NumPy's seeds are unsigned 32-bit), got {seed!r}")
+    return seed
+
+
+def check_types(cfg: TrainConfig) -> None:
+    """Every set field has its declared type, and every float is finite (NaN passes ``< 0``)."""
+    for name, f in FIELDS.items():
+        value = getattr(cfg, name)
+        if value is None:
+            continue
+        kind = f.type
+        if kind == "int" and (isinstance(value, bool) or not isinstance(value, int)):
+            if isinstance(value, float) and value.is_integer():
+                setattr(cfg, name, int(value))
+                continue
+            raise UsageError(f"{flag(name)} must be a whole number, got {value!r}")
+        if kind == "float":
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise UsageError(f"{flag(name)} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise UsageError(f"{flag(name)} must be a finite number, got {value!r}")
+            setattr(cfg, name, float(value))
+        if kind == "bool" and not isinstance(value, bool):
+            raise UsageError(f"{flag(name)} is a switch (true or false), got {value!r}")
+        if kind == "str" and not isinstance(value, str):
+            raise UsageError(f"{flag(name)} must be text, got {value!r}")
+    if not all(isinstance(h, int) and not isinstance(h, bool) for h in cfg.hidden):
+        raise UsageError(f"--hidden needs whole-number layer sizes, got {list(cfg.hidden)}")
+
+
 def validate(cfg: TrainConfig) -> None:
-    """Raise a UsageError naming the first invalid option and what would be valid."""
+    """Raise a UsageError naming the first invalid option and what would be valid: types and
+    finiteness first (``check_types``), then each field's range."""
     def used(names):
         return [n for n in names if getattr(cfg, n) is not None]
+    check_types(cfg)
+    check_seed(cfg.seed)
+    if cfg.log_std_init is not None and not LOG_STD_RANGE[0] <= cfg.log_std_init <= LOG_STD_RANGE[1]:
+        raise UsageError(f"--log-std-init must lie in [{LOG_STD_RANGE[0]:g}, {LOG_STD_RANGE[1]:g}] (a std from 2e-9 to "
+                         f"7.4), got {cfg.log_std_init}")
     for name in used(["steps", "batch_size", "replay_size", "max_ep_len", "update_every", "eval_every",
                       "eval_episodes", "metrics_every", "num_envs", "rollout_steps", "epochs", "timesteps",
                       "in_pop", "out_pop", "policy_delay", "threads"]):
@@ -280,6 +356,9 @@ def validate(cfg: TrainConfig) -> None:
             raise UsageError(f"{flag(name)} must be one of {', '.join(choices)}, got {value!r}")
     if any(h < 1 for h in cfg.hidden) or not cfg.hidden:
         raise UsageError(f"--hidden needs one or more positive layer sizes, got {list(cfg.hidden)}")
+    if cfg.algo in OFF_POLICY and cfg.batch_size > cfg.replay_size:
+        raise UsageError(f"--batch-size {cfg.batch_size} is larger than the replay buffer (--replay-size "
+                         f"{cfg.replay_size}); a minibatch is drawn from the buffer")
     if cfg.algo == "ppo" and cfg.batch_size > cfg.num_envs * cfg.rollout_steps:
         raise UsageError(f"the PPO minibatch (--batch-size {cfg.batch_size}) is larger than one rollout "
                          f"(--num-envs x --rollout-steps = {cfg.num_envs * cfg.rollout_steps})")

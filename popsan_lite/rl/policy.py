@@ -18,9 +18,10 @@ import torch
 
 from ..snn.networks import ObsNormalizer
 from .algorithms import build_agent
-from .config import TrainConfig, UsageError
+from .config import TrainConfig, UsageError, check_seed
 from .envs import EnvSpec, make_env
-from .runs import RunFolder, evaluate
+from .evaluation import act_fn, deterministic_act, evaluate
+from .runs import RunFolder
 
 POLICIES = ("best", "final")
 
@@ -36,6 +37,7 @@ class Policy:
     file: str  # the file it was loaded from
     step: int  # the training step of that evaluation
     mean_return: float | None  # that evaluation's mean return (None for old run folders)
+    sha256: str = ""  # of the policy file's bytes (rl/artifacts.stale_reason)
 
     def observe(self, raw_obs) -> torch.Tensor:
         """Raw observation(s) -> the normalised float32 batch the actor takes."""
@@ -43,17 +45,28 @@ class Policy:
 
     @torch.no_grad()
     def act(self, raw_obs) -> np.ndarray:
-        """The deterministic action (act_dim,) for one raw observation."""
-        return self.agent.act(self.observe(raw_obs), deterministic=True)[0].cpu().numpy()
+        """The deterministic action (act_dim,) for one raw observation (what training evaluated)."""
+        return deterministic_act(self.agent, self.normalizer)(raw_obs)
 
-    def make_env(self):
-        return make_env(self.cfg.env, self.cfg.max_ep_len)
+    def act_fn(self, network=None, post=None):
+        """``act(raw_obs)`` of this run through ``network``: None for the agent's own deterministic
+        policy (``act``); a torch module (the float PopSAN, a converted SNN) or a callable on the
+        normalised NumPy observation (the NumPy PopSAN, a simulated chip), followed by ``post``
+        (``rl/evaluation.act_fn``)."""
+        return self.act if network is None else act_fn(network, self.observe, post)
 
-    def evaluate(self, episodes: int = 10, seed: int | None = None, seeds=None) -> np.ndarray:
-        """Returns of the evaluation protocol (``rl/runs.evaluate``) on ``episodes`` episodes."""
+    def make_env(self, **make_kwargs):
+        return make_env(self.cfg.env, self.cfg.max_ep_len, **make_kwargs)
+
+    def evaluate(self, episodes: int = 10, seed: int | None = None, seeds=None, act=None) -> np.ndarray:
+        """Returns of the evaluation protocol (``rl/evaluation.py``) on ``episodes`` episodes of
+        ``act`` (the run's deterministic policy by default)."""
+        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+            raise UsageError(f"--episodes must be a whole number of at least 1, got {episodes!r}")
+        seed = self.cfg.seed if seed is None else check_seed(seed)
         env = self.make_env()
         try:
-            return evaluate(self.act, env, episodes, self.cfg.seed if seed is None else seed, seeds)
+            return evaluate(act or self.act, env, episodes, seed, seeds)
         finally:
             env.close()
 
@@ -71,7 +84,7 @@ class Policy:
     def describe(self) -> dict:
         """Which policy a result used, for its JSON."""
         return {"policy": self.which, "policy_file": self.file, "policy_step": self.step,
-                "policy_eval_return": self.mean_return}
+                "policy_eval_return": self.mean_return, "policy_sha256": self.sha256}
 
 
 def load_run(run_dir, policy: str = "best") -> Policy:
@@ -91,4 +104,4 @@ def load_run(run_dir, policy: str = "best") -> Policy:
     normalizer = ObsNormalizer(spec.obs_dim, enabled=cfg.normalize_obs)
     normalizer.load_state_dict(ckpt["normalizer"])
     return Policy(folder.path, cfg, spec, agent, normalizer, policy, ckpt["policy_file"], int(ckpt["step"]),
-                  ckpt.get("mean_return"))
+                  ckpt.get("mean_return"), ckpt["policy_sha256"])

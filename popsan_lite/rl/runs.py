@@ -19,8 +19,9 @@ process trains into a folder it holds an exclusive lock on ``.lock`` (``fcntl.fl
 trainer is refused with the holder's pid. Checkpoints are plain tensors and numbers and load
 with ``torch.load(..., weights_only=True)``: a checkpoint is data, never code.
 
-The evaluation protocol (paper Sec. 3): every ``eval_every`` steps, ``eval_episodes`` episodes of
-the deterministic policy on a separate environment, each reset with a fixed seed.
+Every ``eval_every`` steps the run is evaluated with the protocol of ``rl/evaluation.py`` (paper
+Sec. 3): ``eval_episodes`` episodes of the deterministic policy on a separate environment, each
+reset with its fixed evaluation seed. The file names are ``rl/artifacts.py``'s.
 """
 from __future__ import annotations
 
@@ -43,14 +44,23 @@ import numpy as np
 import torch
 
 from ..snn.monitor import spike_statistics
-from .config import TrainConfig, UsageError
-from .envs import EVAL_STREAM, episode_seed
+from .artifacts import (
+    BEST_POLICY,
+    CHECKPOINT,
+    CONFIG,
+    CURVE,
+    LOCK,
+    METRICS,
+    POLICY,
+    POLICY_FILES,
+    PROGRESS,
+    file_sha256,
+)
+from .config import TrainConfig, UsageError, describe_run, run_identity
+from .evaluation import deterministic_act, evaluate
 
 PROGRESS_FIELDS = ["step", "mean_return", "std_return", "episodes", "wall_seconds"]
 FORMAT = "popsan_lite/1"
-CONFIG, PROGRESS, METRICS, CURVE = "config.json", "progress.csv", "metrics.csv", "curve.png"
-CHECKPOINT, POLICY, BEST_POLICY, LOCK = "checkpoint.pt", "policy.pt", "best_policy.pt", ".lock"
-POLICY_FILES = {"best": BEST_POLICY, "final": POLICY}
 
 
 # -- files ----------------------------------------------------------------------------------
@@ -80,6 +90,51 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def writable_dir(path, what: str) -> Path:
+    """``path`` as a folder that exists and can be written (made if missing), or one sentence why not."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{what} {path} is a file, not a folder; give a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create {what} {path} ({exc.strerror}); choose a folder you can write to") from None
+    if not os.access(path, os.W_OK):
+        raise UsageError(f"{what} {path} is not writable; choose a folder you can write to")
+    return path
+
+
+def writable_file(path, what: str) -> Path:
+    """``path`` as a file that can be written (its folder exists and is writable), or one sentence why not."""
+    path = Path(path)
+    if path.is_dir():
+        raise UsageError(f"{what} {path} is a folder; give a file name, e.g. {path / 'out'}")
+    if not path.parent.is_dir():
+        raise UsageError(f"{what} {path}: the folder {path.parent} does not exist; create it or choose another path")
+    if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise UsageError(f"{what} {path} cannot be written (permission denied); choose a path you can write to")
+    return path
+
+
+@contextlib.contextmanager
+def exclusive_lock(path: Path, busy):
+    """Hold an exclusive ``fcntl.flock`` on ``path`` (created, with this pid in it); if another
+    process holds it, raise ``UsageError(busy(pid))``. Closing the descriptor releases it, so a
+    killed holder never leaves a stale lock."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            raise UsageError(busy(holder)) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)
 
 
 def write_json(path: Path, obj) -> None:
@@ -118,6 +173,8 @@ def load_checkpoint(path: Path, map_location="cpu") -> dict:
     path = Path(path)
     if not path.exists():
         raise UsageError(f"no checkpoint at {path}; is this a run folder written by `popsan_lite train`?")
+    if not looks_like_torch_file(path):  # random bytes are damage, not an attack
+        raise UsageError(damaged_message(path, ValueError("neither a torch.save archive nor a pickle")))
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as exc:
@@ -132,6 +189,15 @@ def load_checkpoint(path: Path, map_location="cpu") -> dict:
     return ckpt
 
 
+def looks_like_torch_file(path: Path) -> bool:
+    """A zip archive (``torch.save``) or a pickle stream (protocol 2-5 header: the legacy format)."""
+    if zipfile.is_zipfile(path):
+        return True
+    with open(path, "rb") as f:
+        head = f.read(2)
+    return len(head) == 2 and head[0] == 0x80 and 2 <= head[1] <= 5
+
+
 def damaged_message(path: Path, exc: Exception) -> str:
     """One sentence: the file is damaged, and which files of the same folder are intact."""
     reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
@@ -139,11 +205,12 @@ def damaged_message(path: Path, exc: Exception) -> str:
               if name != path.name and (path.parent / name).exists() and zipfile.is_zipfile(path.parent / name)]
     if path.name == CHECKPOINT:
         hint = (f"training cannot resume from it, but {' and '.join(others)} in the same folder "
-                "look intact and still serve evaluate, loihi, convert and energy") if others else \
+                f"{'look' if len(others) > 1 else 'looks'} intact and still serve evaluate, loihi, convert and "
+                "energy") if others else \
             "no intact policy file is left in the folder; train the run again"
     elif others:
-        hint = f"use {others[0]} from the same folder instead" + (
-            " (--policy best or --policy final)" if others[0] in POLICY_FILES.values() else "")
+        option = {v: k for k, v in POLICY_FILES.items()}.get(others[0])
+        hint = f"use {others[0]} from the same folder instead" + (f" (--policy {option})" if option else "")
     else:
         hint = "no intact checkpoint is left in the folder; train the run again"
     return f"{path} is damaged ({type(exc).__name__}: {reason}); {hint}"
@@ -183,26 +250,6 @@ def git_commit() -> str:
         return ""
 
 
-# -- the evaluation protocol ------------------------------------------------------------------
-def evaluate(act, env, episodes: int, run_seed: int, seeds=None) -> np.ndarray:
-    """Returns of ``episodes`` episodes of the deterministic policy ``act(obs) -> action``.
-
-    Episode i is reset with ``episode_seed(run_seed, EVAL_STREAM, i)`` (or ``seeds[i]``), so every
-    evaluation of a run, and every policy evaluated on the same seeds, sees the same start states.
-    """
-    returns = []
-    for i in range(episodes):
-        seed = seeds[i] if seeds is not None else episode_seed(run_seed, EVAL_STREAM, i)
-        obs, _ = env.reset(seed=seed)
-        total, done = 0.0, False
-        while not done:
-            obs, rew, terminated, truncated, _ = env.step(act(obs))
-            total += float(rew)
-            done = terminated or truncated
-        returns.append(total)
-    return np.array(returns)
-
-
 # -- the folder -------------------------------------------------------------------------------
 class RunFolder:
     """The files of one run folder, and its lock. Knows nothing of agents or algorithms."""
@@ -228,25 +275,33 @@ class RunFolder:
     def lock(self):
         """Hold an exclusive lock on the folder while training; refuse if another process holds it."""
         self.create()
-        fd = os.open(self / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
-                raise UsageError(f"{self.path} is being trained by another process (pid {holder}); wait for it "
-                                 "to finish or stop it, or choose another --out") from None
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        with exclusive_lock(self / LOCK, lambda pid: f"{self.path} is being trained by another process (pid {pid}); "
+                            "wait for it to finish or stop it, or choose another --out"):
             yield self
-        finally:
-            os.close(fd)  # closing the descriptor releases the lock
 
     def has_checkpoint(self) -> bool:
         return (self / CHECKPOINT).exists()
 
     def write_config(self, cfg: TrainConfig) -> None:
         write_json(self / CONFIG, cfg.to_dict())
+
+    def saved_config(self) -> TrainConfig | None:
+        """The folder's ``config.json``, or None where it is missing or unreadable (resume rewrites it)."""
+        try:
+            return TrainConfig.from_dict(json.loads((self / CONFIG).read_text()))
+        except (OSError, UnicodeDecodeError, ValueError, TypeError):
+            return None
+
+    def check_belongs(self, ckpt: dict, name: str) -> None:
+        """Refuse a checkpoint or policy file of another run than this folder's ``config.json``
+        (copied in from another folder): resuming would overwrite the folder's config and history
+        with the other run's, and ``loihi`` would deploy a network under another run's label."""
+        mine = self.saved_config()
+        theirs = TrainConfig.from_dict(ckpt["config"])
+        if mine is not None and run_identity(mine) != run_identity(theirs):
+            raise UsageError(f"{self / name} belongs to another run ({describe_run(theirs)}) than this folder's "
+                             f"{CONFIG} ({describe_run(mine)}); it was copied in from another folder: put this run's "
+                             f"own {name} back, or use the other run's folder")
 
     def load_policy_file(self, which: str = "best") -> dict:
         """The checkpoint of ``best_policy.pt`` (``which="best"``) or ``policy.pt`` (``"final"``).
@@ -256,13 +311,17 @@ class RunFolder:
         path = self / POLICY_FILES[which]
         if which == "best" and not path.exists() and (self / POLICY).exists():
             ckpt = load_checkpoint(self / POLICY)
+            self.check_belongs(ckpt, POLICY)
             ckpt["policy_file"] = POLICY + " (the run kept no best_policy.pt)"
+            ckpt["policy_sha256"] = file_sha256(self / POLICY)
             return ckpt
         if not path.exists():
             raise UsageError(f"{self.path} holds no {path.name}; is it a run folder written by `popsan_lite train` "
                              "that reached its first evaluation?")
         ckpt = load_checkpoint(path)
+        self.check_belongs(ckpt, path.name)
         ckpt["policy_file"] = path.name
+        ckpt["policy_sha256"] = file_sha256(path)  # what every result derived from it records
         return ckpt
 
     # metrics.csv: appended as training goes; cut back to the checkpoint when a run resumes
@@ -361,13 +420,10 @@ class Run:
         self.metric_sums, self.last_metrics = {}, (self.step, wall)
 
     # -- evaluation and checkpoints ----------------------------------------------------------
-    def act_deterministic(self, obs: np.ndarray) -> np.ndarray:
-        return self.agent.act(self.normalizer.observe(obs), deterministic=True)[0].cpu().numpy()
-
     def evaluate_and_checkpoint(self, extra: dict) -> None:
         """Evaluate (the protocol above), then write policies, checkpoint, progress and curve."""
         cfg, folder = self.cfg, self.folder
-        returns = evaluate(self.act_deterministic, self.eval_env, cfg.eval_episodes, cfg.seed)
+        returns = evaluate(deterministic_act(self.agent, self.normalizer), self.eval_env, cfg.eval_episodes, cfg.seed)
         row = [self.step, float(returns.mean()), float(returns.std()), len(returns), self.wall()]
         best_before = max((r[1] for r in self.rows), default=-math.inf)
         self.rows.append(row)

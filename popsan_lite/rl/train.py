@@ -14,9 +14,10 @@ import torch
 from ..snn.networks import ObsNormalizer
 from ..version import __version__
 from .algorithms import LOOPS, build_agent
+from .artifacts import BEST_POLICY, CHECKPOINT, POLICY, PROGRESS
 from .config import TrainConfig, UsageError, resume_config
 from .envs import env_spec, make_env
-from .runs import CHECKPOINT, PROGRESS, Run, RunFolder, git_commit, load_checkpoint, write_progress
+from .runs import Run, RunFolder, git_commit, load_checkpoint, write_progress
 
 
 def resolve_device(name: str) -> torch.device:
@@ -47,6 +48,9 @@ def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = T
     from tqdm.auto import tqdm
 
     folder = RunFolder(out)
+    if resume and not folder.path.is_dir():
+        raise UsageError(f"--resume: {folder.path} does not exist; give the --out of the run to continue, "
+                         "or leave --resume out to start a new run there")
     with folder.lock():
         ckpt = None
         if resume:
@@ -54,6 +58,10 @@ def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = T
                 raise UsageError(f"--resume: {folder.path} holds no checkpoint.pt to continue from "
                                  "(it is written at the first evaluation)")
             ckpt = load_checkpoint(folder / CHECKPOINT)
+            folder.check_belongs(ckpt, CHECKPOINT)
+            for name in (BEST_POLICY, POLICY):  # the policies it would go on writing beside must be its own
+                if (folder / name).exists():
+                    folder.check_belongs(load_checkpoint(folder / name), name)
             given = dict(changes or {})
             if steps is not None:
                 given["steps"] = steps

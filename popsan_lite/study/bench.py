@@ -15,6 +15,7 @@ from pathlib import Path
 
 import torch
 
+from ..rl.artifacts import CHECKPOINT
 from ..rl.config import make_config
 from ..rl.envs import EnvSpec
 from ..rl.td3 import TD3
@@ -54,8 +55,8 @@ def learn(out="runs/bench", quick: bool = False, only=None, threads: int = 1) ->
             opts.update(eval_every=steps, eval_episodes=1, start_steps=200, update_after=200)
         cfg = make_config(algo, actor, env, steps=steps, **opts)
         run_dir = out / key
-        summary = train(None if (run_dir / "checkpoint.pt").exists() else cfg, run_dir,
-                        resume=(run_dir / "checkpoint.pt").exists(), steps=steps)
+        resume = (run_dir / CHECKPOINT).exists()
+        summary = train(None if resume else cfg, run_dir, resume=resume, steps=steps)
         results[key] = {"budget_steps": steps, "final_return": round(summary["final_return"], 1),
                         "best_return": round(summary["best_return"], 1), "level": level,
                         "met": summary["best_return"] >= level, "wall_seconds": summary["wall_seconds"],

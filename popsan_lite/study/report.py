@@ -25,7 +25,11 @@ by (algorithm, variant, task) with seeds pooled, and writes
 * ``curves_<algo>_<task>.png``: Fig. 3/4/5-style curves, every variant of one algorithm on one
   task, the across-seed mean with half a std shaded, smoothed by a centred moving average.
 
-It works with one seed or many, and leaves a cell empty where a group has no runs.
+It works with one seed or many, and leaves a cell empty where a group has no runs. A run folder
+it cannot read (a truncated ``config.json``, a damaged or empty ``progress.csv``) and a derived
+result that is damaged or stale (made from a policy file that has changed since:
+``rl/artifacts.stale_reason``) are left out, each named with the reason in the result's
+``skipped`` list and in ``table1.md``, and every other run is reported.
 """
 from __future__ import annotations
 
@@ -37,8 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..rl.config import TrainConfig, UsageError, make_config
-from ..rl.runs import atomic_write_bytes, read_progress
+from ..rl.artifacts import CONFIG, CONVERSION_GLOB, LOIHI_GLOB, PROGRESS, stale_reason
+from ..rl.config import NOT_A_VARIANT, TrainConfig, UsageError, make_config
+from ..rl.runs import atomic_write_bytes, read_progress, writable_dir
 
 PAPER_TABLE1 = {  # paper Table 1, "Max average rewards over 10 models" (std across models)
     "PopSAN (5, H, GPU)": {"HalfCheetah": (10729, 644), "Hopper": (3599, 68), "Walker2d": (4995, 682), "Ant": (5416, 673)},
@@ -52,10 +57,6 @@ PAPER_TABLE1 = {  # paper Table 1, "Max average rewards over 10 models" (std acr
 }
 
 
-# Fields that do not make a different method: the schedule, the budget and bookkeeping.
-NOT_A_VARIANT = {"algo", "actor", "env", "steps", "seed", "device", "threads", "start_steps", "update_after",
-                 "eval_every", "eval_episodes", "metrics_every", "version", "commit", "command", "max_ep_len",
-                 "replay_size"}
 SHORT = {"timesteps": "T", "fixed_encoder": "fixed encoder"}
 
 
@@ -87,18 +88,36 @@ def variant(cfg: TrainConfig) -> str:
     return NAMES[cfg.actor] + (f" ({', '.join(extras)})" if extras else "")
 
 
-def find_runs(root) -> list[dict]:
-    runs = []
-    for cfg_path in sorted(Path(root).rglob("config.json")):
-        prog = cfg_path.parent / "progress.csv"
-        if not prog.exists():
-            continue
-        raw = json.loads(cfg_path.read_text())
+def read_run(folder: Path) -> dict:
+    """One run folder's config and progress rows; a ValueError says why it cannot be used."""
+    try:
+        raw = json.loads((folder / CONFIG).read_text())
+        if not isinstance(raw, dict):
+            raise ValueError(f"{CONFIG} is not a JSON object")
         cfg = TrainConfig.from_dict(raw)
-        rows = read_progress(prog)
-        if rows:
-            runs.append({"dir": cfg_path.parent, "cfg": cfg, "rows": rows,
-                         "commit": raw.get("commit") or "", "command": raw.get("command") or ""})
+    except (OSError, UnicodeDecodeError, ValueError, TypeError) as exc:  # UsageError is a ValueError
+        raise ValueError(f"{CONFIG} cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+    try:
+        rows = read_progress(folder / PROGRESS)
+    except (OSError, UnicodeDecodeError, ValueError, TypeError, KeyError) as exc:
+        raise ValueError(f"{PROGRESS} cannot be read ({type(exc).__name__})") from None
+    if not rows:
+        raise ValueError(f"{PROGRESS} has no evaluation yet (header only or empty)")
+    return {"dir": folder, "cfg": cfg, "rows": rows, "commit": raw.get("commit") or "", "command": raw.get("command") or ""}
+
+
+def find_runs(root, skipped: list | None = None) -> list[dict]:
+    """Every readable run folder under ``root`` (a folder with ``config.json`` and ``progress.csv``).
+    Folders that cannot be used are appended to ``skipped`` as (path, reason)."""
+    runs = []
+    for cfg_path in sorted(Path(root).rglob(CONFIG)):
+        if not (cfg_path.parent / PROGRESS).exists():
+            continue
+        try:
+            runs.append(read_run(cfg_path.parent))
+        except ValueError as exc:
+            if skipped is not None:
+                skipped.append((cfg_path.parent, str(exc)))
     return runs
 
 
@@ -146,15 +165,35 @@ def aggregate(runs) -> dict:
     return out
 
 
-def deployed_results(runs) -> dict:
+def read_result(path: Path) -> dict:
+    """A derived result kept in a run folder, if it is intact and made from the policy file now there."""
+    try:
+        res = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"it cannot be read ({type(exc).__name__})") from None
+    if not isinstance(res, dict):
+        raise ValueError("it is not a JSON object")
+    why = stale_reason(res, path.parent)
+    if why:
+        raise ValueError(f"it is stale: {why}; run the post-step again (or rerun the sweep)")
+    return res
+
+
+def deployed_results(runs, skipped: list | None = None) -> dict:
     """Converted-SNN and simulated-Loihi results kept in run folders, grouped like training rows:
-    (algo, label, paper row or None, env) -> one (seed, value, run folder) per seed."""
+    (algo, label, paper row or None, env) -> one (seed, value, run folder) per seed. Damaged and
+    stale results are appended to ``skipped`` as (path, reason)."""
     out = defaultdict(list)
     for r in runs:
         cfg = r["cfg"]
         extras = variant_extras(cfg)
-        for path in sorted(r["dir"].glob("conversion_T*.json")) + sorted(r["dir"].glob("loihi*.json")):
-            res = json.loads(path.read_text())
+        for path in sorted(r["dir"].glob(CONVERSION_GLOB)) + sorted(r["dir"].glob(LOIHI_GLOB)):
+            try:
+                res = read_result(path)
+            except ValueError as exc:
+                if skipped is not None:
+                    skipped.append((path, str(exc)))
+                continue
             final = res.get("policy", "best") == "final"
             if path.name.startswith("conversion"):
                 core = f"{res['timesteps']}, {res['reset'][0].upper()}, GPU"
@@ -253,12 +292,15 @@ def smooth(y: np.ndarray, window: int = 3) -> np.ndarray:
 def write_report(root, out, window: int = 3) -> dict:
     from matplotlib.figure import Figure  # object API: leaves the caller's backend alone
 
-    runs = find_runs(root)
+    root, out = Path(root), writable_dir(out, "report --out")
+    if not root.is_dir():
+        raise UsageError(f"{root} is not a folder; give report the folder that holds the run folders")
+    skipped: list = []
+    runs = find_runs(root, skipped)
     if not runs:
-        raise UsageError(f"no run folders (config.json + progress.csv) under {root}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    agg, deployed = aggregate(runs), deployed_results(runs)
+        why = "; ".join(f"{p}: {reason}" for p, reason in skipped)
+        raise UsageError(f"no usable run folders (config.json + progress.csv) under {root}" + (f" ({why})" if why else ""))
+    agg, deployed = aggregate(runs), deployed_results(runs, skipped)
     columns, rows = table(runs, agg, deployed)
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
@@ -267,7 +309,9 @@ def write_report(root, out, window: int = 3) -> dict:
     atomic_write_bytes(out / "table1.csv", buf.getvalue().encode())
     md = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     md += ["| " + " | ".join(r[c] for c in columns) + " |" for r in rows]
-    atomic_write_bytes(out / "table1.md", ("\n".join(md) + NOTE + provenance(runs, root)).encode())
+    left_out = "".join(f"\n- `{Path(p).relative_to(root).as_posix()}`: {reason}" for p, reason in skipped)
+    left_out = f"\nLeft out ({len(skipped)}):{left_out}\n" if skipped else ""
+    atomic_write_bytes(out / "table1.md", ("\n".join(md) + NOTE + provenance(runs, root) + left_out).encode())
     buf = io.StringIO()  # every run folder the table is made of, and what trained it
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(["run", "algo", "actor", "env", "seed", "steps", "best_return", "commit", "command"])
@@ -301,5 +345,6 @@ def write_report(root, out, window: int = 3) -> dict:
         fig.savefig(b, format="png", dpi=100)
         atomic_write_bytes(path, b.getvalue())
         figures.append(str(path))
-    return {"runs": len(runs), "groups": len(agg), "table_csv": str(out / "table1.csv"), "seeds_csv": str(out / "seeds.csv"),
+    return {"runs": len(runs), "groups": len(agg),
+            "skipped": [{"path": str(p), "reason": reason} for p, reason in skipped], "table_csv": str(out / "table1.csv"), "seeds_csv": str(out / "seeds.csv"),
             "table_md": str(out / "table1.md"), "figures": figures}

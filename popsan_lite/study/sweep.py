@@ -14,7 +14,9 @@ A spec (TOML, read with the standard library's ``tomllib``; the shipped ones are
 Every grid point is one run folder whose name is made from the point itself
 (``<row>/<env>/<axis>=<value>.../seed<seed>``), so the same spec always maps to the same
 folders, and resuming is running the same command again: finished runs are skipped, partial
-ones continue with ``--resume``, post-steps whose result files exist are skipped. A run folder
+ones continue with ``--resume``, and a post-step runs again unless its result exists, was made
+with the spec's options and from the policy file now in the folder (``rl/artifacts.stale_reason``:
+a run trained further has a new best policy, and the old conversion no longer describes it). A run folder
 is trained by one process at a time (its lock, ``rl/runs.py``), so two sweeps over the same
 folder cannot corrupt a run.
 
@@ -35,6 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import os
 import re
 import shlex
@@ -46,8 +49,10 @@ import time
 import tomllib
 from pathlib import Path
 
+from ..rl.artifacts import CHECKPOINT, PROGRESS, conversion_result, loihi_result, stale_reason
 from ..rl.config import FIELDS, TrainConfig, UsageError, make_config
-from ..rl.runs import CHECKPOINT, RunFolder, read_progress
+from ..rl.runs import RunFolder, exclusive_lock, read_progress
+from ..snn.neurons import RESETS
 from .report import write_report
 
 SPECS = Path(__file__).resolve().parent / "specs"
@@ -63,6 +68,43 @@ SAC_SLOWDOWN = 1.4
 # seconds per post-step on this machine: a conversion grid search evaluates 12 x episodes
 # episodes of 1000 steps at about 2,500 inferences per second; Loihi two passes at about 400.
 POST_SECONDS_PER_EPISODE = {"convert": 12 * 1000 / 2500, "loihi": 1000 / 2500 + 1000 / 400}
+
+
+BACKENDS = ("local", "ray", "slurm")
+SWEEP_LOCK = ".sweep.lock"
+# The post-steps a row may ask for, their options, and which runs they apply to.
+POST_OPTIONS = {"convert": {"timesteps", "reset", "episodes"}, "loihi": {"episodes"}}
+
+
+@dataclasses.dataclass
+class SweepOptions:
+    """How a sweep runs (never what it computes): the backend and its resources."""
+
+    backend: str = "local"
+    workers: int = 2  # local: parallel training processes; ray: CPUs of a local cluster
+    threads: int = 1  # torch threads per run
+    progress: bool = True
+    cpus_per_run: float = 1
+    gpus_per_run: float = 0
+    address: str | None = None  # ray
+    partition: str | None = None  # slurm
+    time_min: int = 240  # slurm
+    parallelism: int = 64  # slurm
+    slurm_local: bool = False
+    device: str | None = None
+    report: bool = True
+
+    def __post_init__(self):
+        if self.backend not in BACKENDS:
+            raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        for name in ("workers", "threads", "time_min", "parallelism"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise UsageError(f"--{name.replace('_', '-')} must be a whole number of at least 1, got {value!r}")
+        if not self.cpus_per_run > 0:
+            raise UsageError(f"--cpus-per-run must be positive, got {self.cpus_per_run}")
+        if not self.gpus_per_run >= 0:
+            raise UsageError(f"--gpus-per-run must be >= 0, got {self.gpus_per_run}")
 
 
 @dataclasses.dataclass
@@ -143,12 +185,17 @@ def expand(spec: dict) -> list[Task]:
         row_name = row.pop("name")
         conv = row.pop("convert", None)
         loihi = row.pop("loihi", None)
+        check_post_steps(row_name, conv, loihi)
         axes = {**{k: v for k, v in grid.items()}, **{k: v for k, v in row.items() if isinstance(v, list) and k != "hidden"}}
         fixed = {**shared, **{k: v for k, v in row.items() if not (isinstance(v, list) and k != "hidden")}}
         for k in list(axes) + list(fixed):
             if k not in FIELDS or not FIELDS[k].metadata["cli"]:
                 raise UsageError(f"{k!r} in row {row_name!r} is not a train option (see python -m popsan_lite train --help)")
         keys = sorted(axes)
+        for k in keys:
+            if not axes[k]:
+                raise UsageError(f"{k} = [] in row {row_name!r} (or [grid]) is an empty axis: the row would have no runs; "
+                                 "give it at least one value")
         for values in itertools.product(*(axes[k] for k in keys)):
             point = dict(zip(keys, values))
             options = {**fixed, **point}
@@ -165,23 +212,66 @@ def expand(spec: dict) -> list[Task]:
                     for reset in conv.get("reset", ["hard"]):
                         converts.append((int(T), reset, int(conv.get("episodes", 10))))
             task = Task(name, row_name, options, converts, int(loihi.get("episodes", 10)) if loihi else None)
-            task.config()  # validates every option now, with its one-sentence error
+            cfg = task.config()  # validates every option now, with its one-sentence error
+            if converts and (cfg.actor != "popmlp" or cfg.algo not in ("td3", "ddpg")):
+                raise UsageError(f"row {row_name!r} asks for convert, which needs a td3 or ddpg run with --actor popmlp "
+                                 f"(this row trains {cfg.algo} with --actor {cfg.actor}); remove convert from the row")
+            if task.loihi and cfg.actor != "popsan":
+                raise UsageError(f"row {row_name!r} asks for loihi, which deploys a PopSAN (this row trains --actor "
+                                 f"{cfg.actor}); remove loihi from the row")
             tasks.append(task)
+    if not tasks:
+        raise UsageError("the spec's grid has no runs")
     return tasks
+
+
+def check_post_steps(row_name: str, conv, loihi) -> None:
+    """The post-step tables of a row: known options with values of the right kind."""
+    for step, table in (("convert", conv), ("loihi", loihi)):
+        if table is None:
+            continue
+        if not isinstance(table, dict):
+            raise UsageError(f"{step} in row {row_name!r} must be a table, e.g. {step} = {{ episodes = 10 }}")
+        unknown = set(table) - POST_OPTIONS[step]
+        if unknown:
+            raise UsageError(f"{step} in row {row_name!r} has unknown option(s) {sorted(unknown)}; it takes "
+                             f"{', '.join(sorted(POST_OPTIONS[step]))}")
+        eps = table.get("episodes", 10)
+        if isinstance(eps, bool) or not isinstance(eps, int) or eps < 1:
+            raise UsageError(f"{step}.episodes in row {row_name!r} must be a whole number of at least 1, got {eps!r}")
+        if step == "convert":
+            ts, resets = table.get("timesteps", [5]), table.get("reset", ["hard"])
+            if not isinstance(ts, list) or not ts or not all(isinstance(t, int) and not isinstance(t, bool) and t >= 1
+                                                              for t in ts):
+                raise UsageError(f"convert.timesteps in row {row_name!r} must be a list of whole numbers >= 1, got {ts!r}")
+            if not isinstance(resets, list) or not resets or not all(r in RESETS for r in resets):
+                raise UsageError(f"convert.reset in row {row_name!r} must be a list of {' / '.join(RESETS)}, "
+                                 f"got {resets!r}")
 
 
 # -- state and cost --------------------------------------------------------------------------------
 def steps_done(folder: Path) -> int:
     try:
-        rows = read_progress(folder / "progress.csv")
+        rows = read_progress(folder / PROGRESS)
     except (OSError, ValueError):
         return 0
     return int(rows[-1]["step"]) if rows else 0
 
 
-def post_outputs(task: Task) -> list[str]:
-    out = [f"conversion_T{T}_{reset}.json" for T, reset, _ in task.convert]
-    return out + (["loihi.json"] if task.loihi else [])
+def post_steps(task: Task) -> list[tuple[str, list[str], int]]:
+    """(result file, command after ``python -m popsan_lite``, episodes) of every post-step."""
+    out = [(conversion_result(T, reset), ["convert", "--timesteps", str(T), "--reset", reset, "--episodes", str(eps)], eps)
+           for T, reset, eps in task.convert]
+    return out + ([(loihi_result(), ["loihi", "--episodes", str(task.loihi)], task.loihi)] if task.loihi else [])
+
+
+def post_is_current(folder: Path, result_file: str, episodes: int) -> bool:
+    """The result exists, reads, used ``episodes`` episodes and was made from the policy file now there."""
+    try:
+        result = json.loads((folder / result_file).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(result, dict) and result.get("episodes") == episodes and stale_reason(result, folder) is None
 
 
 def state(root: Path, task: Task) -> str:
@@ -191,7 +281,7 @@ def state(root: Path, task: Task) -> str:
         return "new"
     if steps_done(folder) < task.config().steps:
         return "partial"
-    return "done" if all((folder / f).exists() for f in post_outputs(task)) else "trained"
+    return "done" if all(post_is_current(folder, f, eps) for f, _, eps in post_steps(task)) else "trained"
 
 
 def estimate_seconds(task: Task) -> float:
@@ -219,11 +309,10 @@ def task_commands(root: Path, task: Task, threads: int, device: str | None = Non
     elif steps_done(folder) < task.config().steps:
         cmds.append([*PROG, "train", "--out", str(folder), "--resume", "--quiet", "--steps",
                      str(task.config().steps), *execution])
-    for T, reset, eps in task.convert:
-        if not (folder / f"conversion_T{T}_{reset}.json").exists():
-            cmds.append([*PROG, "convert", str(folder), "--timesteps", str(T), "--reset", reset, "--episodes", str(eps)])
-    if task.loihi and not (folder / "loihi.json").exists():
-        cmds.append([*PROG, "loihi", str(folder), "--episodes", str(task.loihi)])
+    trains = bool(cmds)  # training writes a new best policy: every post-step runs after it
+    for result_file, args, eps in post_steps(task):
+        if trains or not post_is_current(folder, result_file, eps):
+            cmds.append([*PROG, args[0], str(folder), *args[1:]])
     return cmds
 
 
@@ -252,7 +341,7 @@ def run_task(root: str, task: Task, threads: int = 1, device: str | None = None)
                                    preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
         if code != 0:
             return {"name": task.name, "ok": False, "log": str(log), "failed_command": shlex.join(["python", *cmd[1:]])}
-    rows = read_progress(root / task.name / "progress.csv")
+    rows = read_progress(root / task.name / PROGRESS)
     return {"name": task.name, "ok": True, "best_return": max(r["mean_return"] for r in rows), "log": str(log)}
 
 
@@ -342,18 +431,26 @@ def dry_run(spec: dict, root: Path) -> dict:
             "list": rows}
 
 
-def sweep(spec_name, out, backend: str = "local", workers: int = 2, threads: int = 1, progress: bool = True,
-          cpus_per_run: float = 1, gpus_per_run: float = 0, address=None, partition=None, time_min: int = 240,
-          parallelism: int = 64, slurm_local: bool = False, device: str | None = None, report: bool = True) -> dict:
-    """Run every grid point of the spec not yet done, then ``report`` over the folder. Returns a
-    summary with every failed run's log tail and the command that reruns it alone."""
-    from tqdm.auto import tqdm
-
+def sweep(spec_name, out, options: SweepOptions | None = None, **settings) -> dict:
+    """Run every grid point of the spec not yet done, then ``report`` over the folder. ``options``
+    (or its fields as keywords: ``workers=2, progress=False``) say how. Returns a summary with every
+    failed run's log tail and the command that reruns it alone. One sweep at a time per folder:
+    a second is refused with the first's pid."""
+    opts = dataclasses.replace(options or SweepOptions(), **settings)
     spec = load_spec(spec_name)
+    tasks = expand(spec)  # the whole spec is checked before anything runs or is written
     root = Path(out)
     RunFolder(root).create()
+    with exclusive_lock(root / SWEEP_LOCK, lambda pid: f"{root} is being swept by another process (pid {pid}); wait "
+                        "for it to finish or stop it: rerunning the same command afterwards resumes the sweep"):
+        return _sweep(spec, root, tasks, opts)
+
+
+def _sweep(spec: dict, root: Path, tasks: list, opts: SweepOptions) -> dict:
+    from tqdm.auto import tqdm
+
+    backend, workers, threads, progress, device = opts.backend, opts.workers, opts.threads, opts.progress, opts.device
     (root / "spec.toml").write_bytes(Path(spec["sweep"]["path"]).read_bytes())  # the spec this folder was swept with
-    tasks = expand(spec)
     todo = [t for t in tasks if state(root, t) != "done"]
     total = sum(t.config().steps for t in tasks)
     results, started = [], time.perf_counter()
@@ -391,13 +488,11 @@ def sweep(spec_name, out, backend: str = "local", workers: int = 2, threads: int
         if backend == "local":
             run_local(root, todo, workers, threads, on_done, device)
         elif backend == "ray":
-            run_ray(root, todo, cpus_per_run, gpus_per_run, on_done, address=address, num_cpus=workers,
+            run_ray(root, todo, opts.cpus_per_run, opts.gpus_per_run, on_done, address=opts.address, num_cpus=workers,
                     threads=threads, device=device)
-        elif backend == "slurm":
-            run_slurm(root, todo, on_done, partition, time_min, int(cpus_per_run), gpus_per_run, parallelism,
-                      slurm_local, threads, device)
         else:
-            raise UsageError(f"--backend must be local, ray or slurm, got {backend!r}")
+            run_slurm(root, todo, on_done, opts.partition, opts.time_min, int(opts.cpus_per_run), opts.gpus_per_run,
+                      opts.parallelism, opts.slurm_local, threads, device)
     finally:
         stop.set()
         refresh()
@@ -411,7 +506,7 @@ def sweep(spec_name, out, backend: str = "local", workers: int = 2, threads: int
         r["last_lines"] = tail
     summary = {"sweep": spec["sweep"]["name"], "out": str(root), "backend": backend, "runs": len(tasks),
                "ran_now": len(todo), "failed": failed, "wall_seconds": round(time.perf_counter() - started, 1)}
-    if report and not failed:
+    if opts.report and not failed:
         summary["report"] = write_report(root, root / "report", spec.get("report", {}).get("smooth", 3))
     return summary
 

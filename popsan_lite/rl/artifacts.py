@@ -1,0 +1,66 @@
+"""What a run folder holds: the one list of its file names, and the provenance of the results
+derived from its policies. Every module that reads or writes a run folder (training, resume,
+``evaluate``, ``loihi``, ``convert``, ``energy``, ``sweep``, ``report``, the quickstart) takes
+the names from here.
+
+A derived result (a conversion, a Loihi deployment) records the policy file it was made from,
+that file's training step and the SHA-256 of its bytes. ``stale_reason`` compares that hash
+with the file now in the folder: a run trained further (``train --resume --steps LARGER``, a
+sweep whose spec raised ``steps``) writes a new ``best_policy.pt``, and every result made from
+the old one is then stale: ``sweep`` makes it again, ``report`` leaves it out and says so.
+"""
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+CONFIG, PROGRESS, METRICS, CURVE = "config.json", "progress.csv", "metrics.csv", "curve.png"
+CHECKPOINT, POLICY, BEST_POLICY, LOCK = "checkpoint.pt", "policy.pt", "best_policy.pt", ".lock"
+TENSORBOARD, LOGS = "tensorboard", "logs"
+POLICY_FILES = {"best": BEST_POLICY, "final": POLICY}  # --policy NAME -> its file
+CONVERSION_GLOB, LOIHI_GLOB = "conversion_T*.json", "loihi*.json"
+
+
+def result_name(stem: str, policy: str = "best") -> str:
+    """File name of a result kept in the run folder: the best policy's plainly, the final one's marked."""
+    return f"{stem}.json" if policy == "best" else f"{stem}_{policy}.json"
+
+
+def conversion_result(timesteps: int, reset: str, policy: str = "best") -> str:
+    return result_name(f"conversion_T{timesteps}_{reset}", policy)
+
+
+def loihi_result(policy: str = "best") -> str:
+    return result_name("loihi", policy)
+
+
+def file_sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def policy_path(folder, which: str = "best") -> Path:
+    """The file ``--policy which`` reads (``policy.pt`` for a run that kept no ``best_policy.pt``)."""
+    folder = Path(folder)
+    path = folder / POLICY_FILES[which]
+    return folder / POLICY if which == "best" and not path.exists() and (folder / POLICY).exists() else path
+
+
+def stale_reason(result: dict, folder) -> str | None:
+    """None when ``result`` was made from the policy file now in ``folder``; else why not, in words."""
+    which = result.get("policy", "best")
+    if which not in POLICY_FILES:
+        return f"it names an unknown policy {which!r}"
+    recorded = result.get("policy_sha256")
+    if not recorded:
+        return "it does not record the hash of the policy file that made it (written by an older popsan_lite)"
+    path = policy_path(folder, which)
+    if not path.exists():
+        return f"{path.name}, which made it, is gone"
+    if file_sha256(path) != recorded:
+        return (f"{path.name} has changed since it was made from the policy of step {result.get('policy_step')} "
+                "(the run was trained further)")
+    return None

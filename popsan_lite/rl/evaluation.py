@@ -1,0 +1,76 @@
+"""The evaluation protocol (paper Sec. 3), in one place: which episodes, which seeds, which
+policy, and how a network becomes the deterministic ``act(raw_obs) -> action`` they run.
+
+* **Episodes and seeds.** Episode i of an evaluation of a run with seed s is reset with
+  ``evaluation_seeds(s)[i] = episode_seed(s, EVAL_STREAM, i)``: every evaluation during training,
+  ``evaluate``, ``loihi``, ``energy`` and conversion's grid search see the same start states, so
+  two policies of a run are compared on equal terms. ``held_out_seeds(s)`` are episodes that no
+  evaluation during training and no selection (the best policy, conversion's factor) ever saw:
+  what a result reported after selection is measured on.
+* **The policy.** Deterministic: TD3 and DDPG's mu(s) without exploration noise, SAC's
+  ``limit * tanh(mean)``, PPO's mean (``Agent.act(obs, deterministic=True)``), on observations
+  normalised with the run's own statistics.
+* **Backends.** ``act_fn(net, observe, post)`` turns any network (the float torch network, its
+  NumPy copy, the simulated Loihi chip, a converted SNN) into that ``act``: raw observation ->
+  normalised float32 -> network -> ``post`` (the map from the network's output to the action).
+  ``rl.policy.Policy.act_fn(backend)`` is the same for a loaded run folder.
+
+Training (``rl/runs.Run``), ``evaluate``, ``loihi``, ``energy``, ``convert``, ``rollout``, the
+receptive-field recordings and ``report`` all use these functions.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .envs import EVAL_STREAM, episode_seed
+
+HELD_OUT = 1_000_003  # offset of the held-out seed stream: no training or evaluation seed is near it
+
+
+def evaluation_seeds(run_seed: int, episodes: int) -> list[int]:
+    """Reset seeds of the evaluation episodes of a run (the same at every evaluation)."""
+    return [episode_seed(run_seed, EVAL_STREAM, i) for i in range(episodes)]
+
+
+def held_out_seeds(run_seed: int, episodes: int) -> list[int]:
+    """Reset seeds that no evaluation during training and no selection step ever used."""
+    return evaluation_seeds(run_seed + HELD_OUT, episodes)
+
+
+def evaluate(act, env, episodes: int, run_seed: int, seeds=None) -> np.ndarray:
+    """Returns of ``episodes`` episodes of the deterministic policy ``act(obs) -> action``, episode i
+    reset with ``evaluation_seeds(run_seed, episodes)[i]`` (or ``seeds[i]``)."""
+    seeds = evaluation_seeds(run_seed, episodes) if seeds is None else list(seeds)[:episodes]
+    returns = []
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        total, done = 0.0, False
+        while not done:
+            obs, rew, terminated, truncated, _ = env.step(act(obs))
+            total += float(rew)
+            done = terminated or truncated
+        returns.append(total)
+    return np.array(returns)
+
+
+def deterministic_act(agent, normalizer):
+    """``act(raw_obs)``: the agent's deterministic action for one raw observation."""
+    def act(raw_obs) -> np.ndarray:
+        return agent.act(normalizer.observe(raw_obs), deterministic=True)[0].cpu().numpy()
+    return act
+
+
+def act_fn(net, observe, post=None):
+    """``act(raw_obs)`` through ``net``: a torch module (run without gradients on the normalised
+    batch of one) or any callable on the normalised observation as a NumPy vector (the NumPy
+    PopSAN, the simulated chip), then ``post`` on its output (identity by default)."""
+    post = post or (lambda a: a)
+    if isinstance(net, torch.nn.Module):
+        def act(raw_obs) -> np.ndarray:
+            with torch.no_grad():
+                return np.asarray(post(net(observe(raw_obs))[0].numpy()), dtype=np.float32)
+    else:
+        def act(raw_obs) -> np.ndarray:
+            return np.asarray(post(net(observe(raw_obs)[0].numpy())[0]), dtype=np.float32)
+    return act
