@@ -1,10 +1,24 @@
-"""Command line: ``python -m popsan_lite {train,evaluate,quickstart,loihi,energy,convert,report,export-nir,bench}``.
+"""Command line: ``python -m popsan_lite COMMAND``, with twelve commands:
 
-Every field of ``TrainConfig`` is a ``train`` option (``--actor-lr``, ``--in-pop``, ...), and
-``train --algo A --actor B --env E --help`` shows each with the value it resolves to for that
-algorithm, actor and task. Mistakes (an unknown task, a discrete action space, an invalid option,
-an option the algorithm does not use) end with one sentence on stderr and exit status 2, never
-a traceback.
+    train       train an actor with TD3, DDPG, SAC or PPO into a run folder
+    evaluate    mean and std return of a run's deterministic policy
+    quickstart  train PopSAN-TD3 on a small task in a few minutes (the README's main job)
+    loihi       float vs simulated-Loihi returns of a PopSAN run on the same episodes
+    energy      energy per inference in the layout of the paper's Table 2
+    convert     DNN-to-SNN conversion of a --actor popmlp run
+    report      Table 1 and Fig. 3-5-style curves from run folders
+    export-nir  a PopSAN run's spiking layers as a NIR graph
+    sweep       a grid of training runs (a shipped spec or a TOML file), then its report
+    rollout     an evaluation episode of one or more runs as a GIF
+    site        the course site
+    bench       benchmarks (learn, speed)
+
+Each command is declared once, below, by a function that adds its arguments to its parser and
+returns its handler (``@command``); ``main`` only dispatches. Every field of ``TrainConfig`` is a
+``train`` option (``--actor-lr``, ``--in-pop``, ...), and ``train --algo A --actor B --env E
+--help`` shows each with the value it resolves to for that algorithm, actor and task. Choices
+(encoders, resets, backends, policies) come from the modules that own them. Mistakes end with one
+sentence on stderr and exit status 2, never a traceback.
 """
 from __future__ import annotations
 
@@ -17,10 +31,24 @@ import typing
 from pathlib import Path
 
 from .neuromorphic.energy import BACKENDS as ENERGY_BACKENDS
+from .neuromorphic.loihi import LoihiOptions
+from .neuromorphic.nir import DEFAULT_DT
+from .rl.artifacts import POLICY_FILES
 from .rl.config import FIELDS, PRESETS, TrainConfig, UsageError, flag, make_config
-from .rl.policy import POLICIES
+from .snn.coding import ENCODINGS
+from .snn.neurons import RESETS
+from .study.sweep import BACKENDS as SWEEP_BACKENDS
 
 PROG = "python -m popsan_lite"
+COMMANDS: dict = {}  # name -> (help, declare(parser, argv) -> handler(args) -> dict | str | int | None)
+
+
+def command(name: str, help: str):
+    """Register ``declare(parser, argv)``: it adds the command's arguments and returns its handler."""
+    def register(declare):
+        COMMANDS[name] = (help, declare)
+        return declare
+    return register
 
 
 class Parser(argparse.ArgumentParser):
@@ -30,6 +58,7 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {message}; see `{self.prog} --help`\n")
 
 
+# -- shared options ---------------------------------------------------------------------------------
 def _resolved_for_help(argv) -> TrainConfig:
     """The config that ``--algo/--actor/--env`` on this command line resolve to (for ``--help``)."""
     pre = Parser(add_help=False)
@@ -70,13 +99,13 @@ def add_config_options(parser: argparse.ArgumentParser, resolved: TrainConfig) -
 
 
 def add_policy_option(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--policy", choices=POLICIES, default="best",
+    parser.add_argument("--policy", choices=tuple(POLICY_FILES), default="best",
                         help="best: the actor at the run's best evaluation (best_policy.pt, as the authors deployed); "
                              "final: the actor at its last evaluation (policy.pt) (default: best)")
 
 
 def add_encoder_option(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--encoder", choices=("deterministic", "probabilistic"), default="deterministic",
+    parser.add_argument("--encoder", choices=ENCODINGS, default="deterministic",
                         help="the deployed encoder: deterministic (the chip's integer IF encoder, as the authors deployed "
                              "every policy, also those trained with probabilistic encoding) or probabilistic "
                              "(Bernoulli spikes) (default: deterministic)")
@@ -86,11 +115,15 @@ def add_episodes_option(parser: argparse.ArgumentParser, default: int) -> None:
     parser.add_argument("--episodes", type=int, default=default, help=f"evaluation episodes (default: {default})")
 
 
-def build_parser(argv=None) -> argparse.ArgumentParser:
-    parser = Parser(prog=PROG, description=__doc__.split("\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+def at_least_one(value: int, option: str) -> int:
+    if value < 1:
+        raise UsageError(f"{option} must be at least 1, got {value}")
+    return value
 
-    p = sub.add_parser("train", help="train an actor with TD3, DDPG, SAC or PPO into a run folder")
+
+# -- the commands -----------------------------------------------------------------------------------
+@command("train", "train an actor with TD3, DDPG, SAC or PPO into a run folder")
+def _train(p, argv):
     p.add_argument("--out", required=True, help="run folder (config.json, progress.csv, metrics.csv, checkpoints, curve.png)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last checkpoint; only --steps (to extend it), "
@@ -101,29 +134,73 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
                         "(10M environment steps, 1,000-step rollouts, evaluation every 100k environment steps)")
     p.add_argument("--tensorboard", action="store_true",
                    help="also log metrics and evaluations to OUT/tensorboard (needs the tensorboard extra)")
-    add_config_options(p, _resolved_for_help(argv if argv is not None else sys.argv[1:]))
+    add_config_options(p, _resolved_for_help(argv))
 
-    p = sub.add_parser("evaluate", help="mean and std return of a run's deterministic policy (JSON)")
+    def run(args):
+        from .rl.train import train
+
+        given = {name: getattr(args, name) for name, f in FIELDS.items()
+                 if f.metadata["cli"] and getattr(args, name, None) is not None}
+        if "hidden" in given:
+            given["hidden"] = tuple(given["hidden"])
+        if args.resume:
+            if args.preset:
+                raise UsageError(f"--preset {args.preset} sets a new run's options; a resumed run keeps its own: "
+                                 "leave --preset out")
+            return train(None, args.out, resume=True, progress=not args.quiet, changes=given,
+                         tensorboard=args.tensorboard)
+        if args.preset:
+            given = {**PRESETS[args.preset], **given}
+        cfg = make_config(given.pop("algo", "td3"), given.pop("actor", "popsan"), given.pop("env", "Pendulum-v1"),
+                          **given)
+        return train(cfg, args.out, progress=not args.quiet, tensorboard=args.tensorboard,
+                     command=" ".join([PROG, shlex.join(argv)]))
+    return run
+
+
+@command("evaluate", "mean and std return of a run's deterministic policy (JSON)")
+def _evaluate(p, argv):
     p.add_argument("run_dir")
     add_episodes_option(p, 10)
     p.add_argument("--seed", type=int, default=None, help="evaluation seed (default: the run's seed)")
     add_policy_option(p)
 
-    p = sub.add_parser("quickstart", help="train PopSAN-TD3 on a small task in a few minutes (the README's main job)")
+    def run(args):
+        from .commands import evaluate_run
+        return evaluate_run(args.run_dir, at_least_one(args.episodes, "--episodes"), args.seed, args.policy)
+    return run
+
+
+@command("quickstart", "train PopSAN-TD3 on a small task in a few minutes (the README's main job)")
+def _quickstart(p, argv):
     p.add_argument("--out", default="runs/quickstart")
     p.add_argument("--threads", type=int, default=2)
 
-    p = sub.add_parser("loihi", help="float vs simulated-Loihi returns of a PopSAN run on the same episodes (JSON)")
+    def run(args):
+        from .quickstart import quickstart
+        return quickstart(args.out, threads=at_least_one(args.threads, "--threads"))
+    return run
+
+
+@command("loihi", "float vs simulated-Loihi returns of a PopSAN run on the same episodes (JSON)")
+def _loihi(p, argv):
     p.add_argument("run_dir")
     add_episodes_option(p, 10)
     add_policy_option(p)
     add_encoder_option(p)
-    for name, text in (("quantize", "8-bit weights and integer threshold"), ("integer-decay", "12-bit multiply-and-shift decays"),
-                       ("bit-widths", "24-bit current and voltage"), ("delays", "one step of delay per layer"),
-                       ("integer-encoder", "int(A*100) integer encoder"), ("stagger", "start each layer one step later")):
-        p.add_argument(f"--{name}", action=argparse.BooleanOptionalAction, default=True, help=f"simulate {text}")
+    for f in dataclasses.fields(LoihiOptions):
+        p.add_argument(flag(f.name), action=argparse.BooleanOptionalAction, default=True,
+                       help=f"simulate {f.metadata['help']}")
 
-    p = sub.add_parser("energy", help="energy per inference in the layout of the paper's Table 2: measured and modelled rows")
+    def run(args):
+        from .commands import loihi_report
+        opts = LoihiOptions(**{f.name: getattr(args, f.name) for f in dataclasses.fields(LoihiOptions)})
+        return loihi_report(args.run_dir, at_least_one(args.episodes, "--episodes"), opts, args.policy, args.encoder)
+    return run
+
+
+@command("energy", "energy per inference in the layout of the paper's Table 2: measured and modelled rows")
+def _energy(p, argv):
     p.add_argument("run_dir")
     add_episodes_option(p, 3)
     add_policy_option(p)
@@ -137,31 +214,66 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
                         "spaced (default: all; about 40 ms each for HalfCheetah on one core)")
     p.add_argument("--json", action="store_true", help="print the full report as JSON instead of the table")
 
-    p = sub.add_parser("convert", help="DNN-to-SNN conversion of a --actor popmlp run, factor by grid search (JSON)")
+    def run(args):
+        from .commands import energy_report
+        from .neuromorphic.energy import format_table
+        report = energy_report(args.run_dir, at_least_one(args.episodes, "--episodes"), policy=args.policy,
+                               encoder=args.encoder, backend=args.backend, inferences=args.inferences)
+        return report if args.json else format_table(report) + "\n\n" + report["what_the_model_can_and_cannot_say"]
+    return run
+
+
+@command("convert", "DNN-to-SNN conversion of a --actor popmlp run, factor by grid search (JSON)")
+def _convert(p, argv):
     p.add_argument("run_dir")
     p.add_argument("--timesteps", type=int, default=5)
-    p.add_argument("--reset", choices=("hard", "soft"), default="hard")
+    p.add_argument("--reset", choices=RESETS, default="hard")
     add_episodes_option(p, 10)
     add_policy_option(p)
 
-    p = sub.add_parser("report", help="Table 1 (CSV, Markdown) and Fig. 3-5-style curves from run folders")
+    def run(args):
+        from .commands import convert_run
+        return convert_run(args.run_dir, at_least_one(args.timesteps, "--timesteps"), args.reset,
+                           at_least_one(args.episodes, "--episodes"), policy=args.policy)
+    return run
+
+
+@command("report", "Table 1 (CSV, Markdown) and Fig. 3-5-style curves from run folders")
+def _report(p, argv):
     p.add_argument("runs_dir")
     p.add_argument("--out", required=True)
     p.add_argument("--smooth", type=int, default=3, help="moving-average window of the curves")
 
-    p = sub.add_parser("export-nir", help="write a PopSAN run's spiking layers as a NIR graph (time in seconds)")
+    def run(args):
+        from .study.report import write_report
+        result = write_report(args.runs_dir, args.out, at_least_one(args.smooth, "--smooth"))
+        for s in result["skipped"]:
+            print(f"left out {s['path']}: {s['reason']}", file=sys.stderr)
+        return result
+    return run
+
+
+@command("export-nir", "write a PopSAN run's spiking layers as a NIR graph (time in seconds)")
+def _export_nir(p, argv):
     p.add_argument("run_dir")
     p.add_argument("out")
-    p.add_argument("--dt", type=float, default=1e-4,
-                   help="seconds per PopSAN timestep; time constants are written for it (default: 1e-4, snnTorch's)")
+    p.add_argument("--dt", type=float, default=DEFAULT_DT,
+                   help=f"seconds per PopSAN timestep; time constants are written for it (default: {DEFAULT_DT:g}, snnTorch's)")
     add_policy_option(p)
 
-    p = sub.add_parser("sweep", help="run a grid of training runs (a shipped spec or a TOML file) and report it")
+    def run(args):
+        from .commands import export_nir_run
+        return export_nir_run(args.run_dir, args.out, args.policy, args.dt)
+    return run
+
+
+@command("sweep", "run a grid of training runs (a shipped spec or a TOML file) and report it")
+def _sweep(p, argv):
     p.add_argument("spec", nargs="?", help="a shipped spec name (see --list) or the path of a TOML spec")
     p.add_argument("--out", help="the sweep folder: one run folder per grid point, logs/, report/")
     p.add_argument("--list", action="store_true", help="list the shipped specs")
     p.add_argument("--dry-run", action="store_true", help="list every run, its folder and state, and the cost left")
-    p.add_argument("--backend", choices=("local", "ray", "slurm"), default="local",
+    p.add_argument("--backend", choices=SWEEP_BACKENDS, default="local",
                    help="local: a process pool here (default); ray: Ray tasks; slurm: a submitit job array")
     p.add_argument("--workers", type=int, default=2, help="local: parallel runs; ray without --address: local CPUs (default: 2)")
     p.add_argument("--threads", type=int, default=1, help="torch threads of every run (default: 1)")
@@ -175,7 +287,27 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     p.add_argument("--slurm-local", action="store_true", help="slurm: run the job array with submitit's local executor (testing)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    p = sub.add_parser("rollout", help="render an evaluation episode of one or more runs (side by side) as a GIF")
+    def run(args):
+        from .study import sweep
+        if args.list:
+            return "\n".join(f"{name:20s} {text}" for name, text in sweep.list_specs().items())
+        if not args.spec or not args.out:
+            raise UsageError("sweep needs a SPEC and --out DIR (or --list to see the shipped specs)")
+        if args.dry_run:
+            return sweep.format_dry_run(sweep.dry_run(sweep.load_spec(args.spec), Path(args.out)))
+        opts = sweep.SweepOptions(
+            backend=args.backend, workers=args.workers, threads=args.threads, progress=not args.quiet,
+            cpus_per_run=args.cpus_per_run, gpus_per_run=args.gpus_per_run, address=args.address,
+            partition=args.partition, time_min=args.time_min, parallelism=args.parallelism,
+            slurm_local=args.slurm_local, device=args.device)
+        summary = sweep.sweep(args.spec, args.out, opts)
+        print(sweep.format_summary(summary))
+        return 1 if summary["failed"] else 0
+    return run
+
+
+@command("rollout", "render an evaluation episode of one or more runs (side by side) as a GIF")
+def _rollout(p, argv):
     p.add_argument("run_dir", nargs="+")
     p.add_argument("--out", required=True, help="the GIF to write")
     add_policy_option(p)
@@ -184,35 +316,52 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=300, help="at most this many steps (default: 300)")
     p.add_argument("--size", type=int, default=240, help="frame width in pixels (default: 240)")
 
-    p = sub.add_parser("site", help="build the course site (Sphinx + myst-nb): README, notebooks, course guide, results")
+    def run(args):
+        from .render import render_rollout
+        if args.episode < 0:
+            raise UsageError(f"--episode must be >= 0, got {args.episode}")
+        return render_rollout(args.run_dir, args.out, args.policy, args.loihi, args.episode,
+                              at_least_one(args.steps, "--steps"), at_least_one(args.size, "--size"))
+    return run
+
+
+@command("site", "build the course site (Sphinx + myst-nb): README, notebooks, course guide, results")
+def _site(p, argv):
     p.add_argument("--out", default="notebooks/_build/site", help="the site folder (default: notebooks/_build/site)")
     p.add_argument("--smoke", action="store_true", help="execute the notebooks at smoke budgets (minutes; default: teaching budgets)")
     p.add_argument("--executed", default=None, help="a folder of already executed notebooks to render instead")
 
-    p = sub.add_parser("bench", help="benchmarks (print JSON): learn, speed")
+    def run(args):
+        from .course.site import build_site
+        return build_site(args.out, args.smoke, args.executed)
+    return run
+
+
+@command("bench", "benchmarks (print JSON): learn, speed")
+def _bench(p, argv):
     p.add_argument("which", choices=("learn", "speed"))
     p.add_argument("--out", default="runs/bench")
     p.add_argument("--quick", action="store_true", help="tiny budgets: checks that the benchmark runs")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--only", nargs="*", default=None, help="learn: restrict to ALGO-ACTOR-ENV keys")
+
+    def run(args):
+        from .study import bench
+        if args.which == "learn":
+            return bench.learn(args.out, quick=args.quick, only=args.only, threads=at_least_one(args.threads, "--threads"))
+        return bench.speed(quick=args.quick)
+    return run
+
+
+# -- dispatch ---------------------------------------------------------------------------------------
+def build_parser(argv=None) -> argparse.ArgumentParser:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = Parser(prog=PROG, description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, (help_text, declare) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text)
+        p.set_defaults(handler=declare(p, argv))
     return parser
-
-
-def run_train(args, argv) -> dict:
-    from .rl.train import train
-
-    given = {name: getattr(args, name) for name, f in FIELDS.items()
-             if f.metadata["cli"] and getattr(args, name, None) is not None}
-    if "hidden" in given:
-        given["hidden"] = tuple(given["hidden"])
-    if args.preset:
-        given = {**PRESETS[args.preset], **given}
-    command = " ".join([PROG, shlex.join(argv)])
-    if args.resume:
-        return train(None, args.out, resume=True, progress=not args.quiet, changes=given,
-                     tensorboard=args.tensorboard)
-    cfg = make_config(given.pop("algo", "td3"), given.pop("actor", "popsan"), given.pop("env", "Pendulum-v1"), **given)
-    return train(cfg, args.out, progress=not args.quiet, tensorboard=args.tensorboard, command=command)
 
 
 def main(argv=None) -> int:
@@ -222,72 +371,15 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # --help, or a malformed command line (reported by Parser.error)
         return int(exc.code or 0)
     try:
-        if getattr(args, "episodes", 1) < 1:
-            raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
-        if args.command == "train":
-            print(json.dumps(run_train(args, argv), indent=2))
-        elif args.command == "quickstart":
-            from .quickstart import quickstart
-            return quickstart(args.out, threads=args.threads)
-        elif args.command == "report":
-            from .study.report import write_report
-            print(json.dumps(write_report(args.runs_dir, args.out, args.smooth), indent=2))
-        elif args.command == "sweep":
-            from .study import sweep
-            if args.list:
-                for name, text in sweep.list_specs().items():
-                    print(f"{name:20s} {text}")
-                return 0
-            if not args.spec or not args.out:
-                raise UsageError("sweep needs a SPEC and --out DIR (or --list to see the shipped specs)")
-            if args.dry_run:
-                print(sweep.format_dry_run(sweep.dry_run(sweep.load_spec(args.spec), Path(args.out))))
-                return 0
-            opts = sweep.SweepOptions(
-                backend=args.backend, workers=args.workers, threads=args.threads, progress=not args.quiet,
-                cpus_per_run=args.cpus_per_run, gpus_per_run=args.gpus_per_run, address=args.address,
-                partition=args.partition, time_min=args.time_min, parallelism=args.parallelism,
-                slurm_local=args.slurm_local, device=args.device)
-            summary = sweep.sweep(args.spec, args.out, opts)
-            print(sweep.format_summary(summary))
-            return 1 if summary["failed"] else 0
-        elif args.command == "site":
-            from .site import build_site
-            print(json.dumps(build_site(args.out, args.smoke, args.executed), indent=2))
-        elif args.command == "bench":
-            from .study import bench
-            result = bench.learn(args.out, quick=args.quick, only=args.only, threads=args.threads) \
-                if args.which == "learn" else bench.speed(quick=args.quick)
-            print(json.dumps(result, indent=2))
-        else:
-            from . import commands
-            from .neuromorphic.energy import format_table
-            from .neuromorphic.loihi import LoihiOptions
-            if args.command == "evaluate":
-                print(json.dumps(commands.evaluate_run(args.run_dir, args.episodes, args.seed, args.policy), indent=2))
-            elif args.command == "loihi":
-                opts = LoihiOptions(args.quantize, args.integer_decay, args.bit_widths, args.delays,
-                                    args.integer_encoder, args.stagger)
-                print(json.dumps(commands.loihi_report(args.run_dir, args.episodes, opts, args.policy, args.encoder), indent=2))
-            elif args.command == "energy":
-                report = commands.energy_report(args.run_dir, args.episodes, policy=args.policy, encoder=args.encoder,
-                                                backend=args.backend, inferences=args.inferences)
-                print(json.dumps(report, indent=2) if args.json
-                      else format_table(report) + "\n\n" + report["what_the_model_can_and_cannot_say"])
-            elif args.command == "convert":
-                if args.timesteps < 1:
-                    raise UsageError(f"--timesteps must be at least 1, got {args.timesteps}")
-                print(json.dumps(commands.convert_run(args.run_dir, args.timesteps, args.reset, args.episodes,
-                                                      policy=args.policy), indent=2))
-            elif args.command == "rollout":
-                print(json.dumps(commands.render_rollout(args.run_dir, args.out, args.policy, args.loihi, args.episode,
-                                                         args.steps, args.size)))
-            elif args.command == "export-nir":
-                print(json.dumps(commands.export_nir_run(args.run_dir, args.out, args.policy, args.dt)))
+        result = args.handler(args)
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("\ninterrupted; a run continues from its last checkpoint with --resume", file=sys.stderr)
         return 130
+    if isinstance(result, int):
+        return result
+    if result is not None:
+        print(result if isinstance(result, str) else json.dumps(result, indent=2))
     return 0

@@ -8,9 +8,7 @@ which policy it used. The domain modules never see a run folder.
 """
 from __future__ import annotations
 
-import io
-import os
-import shutil
+import math
 import sys
 import time
 from pathlib import Path
@@ -18,16 +16,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .neuromorphic import energy, loihi, nir
-from .rl.artifacts import POLICY, conversion_result, loihi_result
-from .rl.config import UsageError, make_config
+from .neuromorphic import backends, energy, loihi, nir
+from .rl.artifacts import CHECKPOINT, conversion_result, loihi_result
+from .rl.config import UsageError
 from .rl.evaluation import evaluation_seeds, held_out_seeds
 from .rl.policy import load_run
-from .rl.runs import CHECKPOINT, atomic_write_bytes, load_checkpoint, write_json
-from .rl.train import train
-from .snn.inference import NumpyPopSAN, calls_per_second, numpy_policy
+from .rl.runs import load_checkpoint, writable_file, write_json
 from .snn.networks import MLPActor
-from .study import conversion
+from .study import bench, conversion
 
 
 def evaluate_run(run_dir, episodes: int = 10, seed: int | None = None, policy: str = "best") -> dict:
@@ -75,8 +71,18 @@ def loihi_report(run_dir, episodes: int = 10, options: loihi.LoihiOptions | None
               "overflows": {"current_wraps": c.current_wraps, "voltage_saturations": c.voltage_saturations},
               "simulator_inferences_per_second": round(speed, 1)}
     if sim.opt == loihi.LoihiOptions() and encoder == "deterministic":  # the deployed chip: kept for `report`
-        write_json(Path(run_dir) / loihi_result(policy), result)
+        keep(Path(run_dir) / loihi_result(policy), result)
     return result
+
+
+def keep(path: Path, result: dict) -> None:
+    """Save a result beside its run for ``report``; where the folder cannot be written, say so and
+    keep the result (it is still printed) rather than lose the whole simulation to a traceback."""
+    try:
+        write_json(path, result)
+    except OSError as exc:
+        result["not_saved"] = f"{path} could not be written ({exc.strerror}); report will not see this result"
+        print(f"warning: {result['not_saved']}", file=sys.stderr)
 
 
 def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str = "best",
@@ -88,16 +94,14 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
     beside the op-count model on exactly those inferences."""
     if backend not in energy.BACKENDS:
         raise UsageError(f"--backend must be one of {', '.join(energy.BACKENDS)}, got {backend!r}")
-    if inferences is not None and backend != "sanafe":
+    if inferences is not None and backend == "opcount":
         raise UsageError("--inferences sets how many inferences SANA-FE simulates; add --backend sanafe, or leave it out")
     if inferences is not None and inferences < 1:
         raise UsageError(f"--inferences must be at least 1, got {inferences}")
-    if backend == "sanafe":
-        try:
-            from .neuromorphic import sanafe_chip
-            sanafe_chip.require_sanafe()
-        except ImportError as exc:
-            raise UsageError(str(exc)) from None
+    try:
+        backends.require(backend)
+    except ImportError as exc:
+        raise UsageError(str(exc)) from None
     pol = load_run(run_dir, policy)
     net, post = deployed_popsan(pol, "energy", encoder)
     cfg, spec = pol.cfg, pol.spec
@@ -106,7 +110,7 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
 
     def chip(s):  # the simulated chip, keeping each inference's encoder spikes for SANA-FE
         x = sim.encode(s[None])
-        if backend == "sanafe":
+        if backend != "opcount":
             recorded.append(x[:, 0])
         return sim.run(s, spikes=x)["actions"]
 
@@ -115,14 +119,7 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
     popsan_uj = energy.loihi_energy_uj(per_inf)
     macs = energy.mlp_macs(spec.obs_dim, spec.act_dim, cfg.hidden)
     torch.set_num_threads(1)
-    mlp = MLPActor(spec.obs_dim, spec.act_dim, cfg.hidden)
-    one = torch.zeros(1, spec.obs_dim)
-    with torch.no_grad():
-        mlp_rate = calls_per_second(lambda: mlp(one), seconds)
-        popsan_torch_rate = calls_per_second(lambda: net(one), seconds)
-    fast = numpy_policy(net)
-    fast_path = "numpy" if isinstance(fast, NumpyPopSAN) else "torch (probabilistic encoding has no NumPy path)"
-    popsan_fast_rate = calls_per_second(lambda: fast(one[0].numpy()), seconds)
+    rates = bench.single_inference_rates(net, MLPActor(spec.obs_dim, spec.act_dim, cfg.hidden), seconds)
     modelled = [
         {"method": "PopSAN", "model": "Loihi op counts x Davies et al. 2018",
          "uJ_per_inference": round(popsan_uj["total"], 3),
@@ -146,41 +143,35 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
         "popsan_counts_per_inference": {k: round(v, 1) for k, v in per_inf.items()},
         "dnn_macs_per_inference": macs,
         "modelled": modelled,
-        "this_machine_inferences_per_s_1_thread": {"dnn_torch": round(mlp_rate), "popsan_torch": round(popsan_torch_rate),
-                                                    "popsan_single_observation_path": round(popsan_fast_rate),
-                                                    "popsan_single_observation_path_kind": fast_path},
+        "this_machine_inferences_per_s_1_thread": rates,
         "what_the_model_can_and_cannot_say": energy.LIMITS,
-        **({"sanafe": sanafe_comparison(net, cfg.seed, np.stack(recorded, axis=1), inferences)}
-           if backend == "sanafe" else {}),
+        **({backend: backend_comparison(backend, net, cfg.seed, np.stack(recorded, axis=1), inferences)}
+           if backend != "opcount" else {}),
     }
 
 
-def sanafe_comparison(net, seed: int, spikes: np.ndarray, inferences: int | None = None) -> dict:
-    """SANA-FE's Loihi and the op-count model on the same encoder spikes (T, N, N_in) of N inferences."""
-    from .neuromorphic import sanafe_chip
+def backend_comparison(name: str, net, seed: int, spikes: np.ndarray, inferences: int | None = None) -> dict:
+    """Chip backend ``name`` (``neuromorphic/backends.py``) and the op-count model on the same encoder
+    spikes (T, N, N_in) of N inferences (``inferences`` of them, evenly spaced)."""
     n = spikes.shape[1]
     pick = np.unique(np.linspace(0, n - 1, min(inferences or n, n)).round().astype(int))
     x = spikes[:, pick]
     sim = loihi.LoihiPopSAN(net, seed=seed)  # fresh counters: exactly these inferences
-    ref = sim.run(np.zeros((x.shape[1], net.obs_dim)), spikes=x)
-    chip = sanafe_chip.SanafeLoihi(sim)
+    ref = sim.infer(x)
+    chip = backends.build(name, sim)
     start = time.perf_counter()
-    trains = chip.run(x)
+    got = chip.infer(x)
     wall = time.perf_counter() - start
-    same = [float((np.moveaxis(tr, 1, 0) == r).mean()) for tr, r in zip(trains, ref["chip_steps"])]
-    per = chip.result.per_inference()
-    opcount = energy.loihi_energy_uj(sim.counters.per_inference())
-    return {"inferences": int(x.shape[1]), "of_inferences": n, "cores_used": chip.cores_used,
+    both = (got.chip_steps, ref.chip_steps) if got.chip_steps is not None else (got.layers, ref.layers)
+    same = [float((a == b).mean()) for a, b in zip(*both)]
+    opcount = energy.loihi_energy_uj(ref.counts)
+    return {"inferences": int(x.shape[1]), "of_inferences": n, **{k: v for k, v in got.notes.items() if k != "note"},
             "spike_agreement_per_layer": [round(v, 6) for v in same],
-            "energy_uJ_per_inference": {k: round(v, 4) for k, v in per["energy_uJ"].items()},
+            "action_agreement": float(np.abs(got.actions - ref.actions).max()),
+            **got.counts,
             "op_count_model_uJ_same_inferences": {k: round(v, 4) for k, v in opcount.items()},
-            "sim_time_us_per_inference": round(per["sim_time_us"], 2),
-            "modelled_inferences_per_s": round(per["modelled_inferences_per_s"], 1),
-            "synaptic_events_per_inference": round(per["synaptic_events"], 1),
-            "op_count_synaptic_ops_per_inference": round(sim.counters.per_inference()["synaptic_ops"], 1),
-            "messages_per_inference": round(per["messages"], 1), "hops_per_inference": round(per["hops"], 1),
-            "post_window_spikes_per_inference": [round(v, 2) for v in per["post_window_spikes"]],
-            "wall_s": round(wall, 1), "note": sanafe_chip.DIFFERENCES}
+            "op_count_synaptic_ops_per_inference": round(ref.counts["synaptic_ops"], 1),
+            "wall_s": round(wall, 1), **({"note": got.notes["note"]} if "note" in got.notes else {})}
 
 
 def training_observations(run_dir, normalizer, limit: int = 20_000) -> torch.Tensor:
@@ -220,13 +211,14 @@ def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int 
               "held_out_mean_return": float(held.mean()), "held_out_std_return": float(held.std()),
               "dnn_mean_return": float(dnn.mean()),
               "grid": {str(g): round(float(r.mean()), 2) for g, r in search.items()}}
-    write_json(Path(run_dir) / conversion_result(timesteps, reset, policy), result)
+    keep(Path(run_dir) / conversion_result(timesteps, reset, policy), result)
     return result
 
 
 def export_nir_run(run_dir, out, policy: str = "best", dt: float = nir.DEFAULT_DT) -> dict:
-    if not dt > 0:
+    if not (dt > 0 and math.isfinite(dt)):
         raise UsageError(f"--dt must be a positive number of seconds, got {dt}")
+    writable_file(out, "export-nir OUT")
     pol = load_run(run_dir, policy)
     net, _ = pol.popsan("export-nir")
     return {"written": str(nir.export_nir(net, out, dt)), "layers": len(net.snn.layers), "dt_seconds": dt,
@@ -255,123 +247,3 @@ def episode_activity(run_dir, episodes: int = 3, policy: str = "best") -> dict:
             done = terminated or truncated
     env.close()
     return {"rates": np.array(rates), "actions": np.array(actions)}
-
-
-# The small checkpoints shipped in notebooks/checkpoints/ (seed 0), by name -> how to train them
-# again; each config.json records the exact command and commit that trained it, and
-# notebooks/checkpoints/README.md says where each comes from.
-CHECKPOINTS = Path(__file__).resolve().parents[1] / "notebooks" / "checkpoints"
-_IP = {"env": "InvertedPendulum-v5", "steps": 20_000, "eval_every": 2_000, "start_steps": 1_000, "update_after": 1_000,
-       "time": "several minutes"}
-SHIPPED = {"ip_td3_popsan": _IP, "ip_td3_popsan_fixed": {**_IP, "fixed_encoder": True},
-           "ip_td3_popsan_out2": {**_IP, "out_pop": 2},
-           # the reduced-scale sweep's TD3-PopSAN HalfCheetah-v5 run (100k steps, eval every 10k)
-           "hc_td3_popsan": {"env": "HalfCheetah-v5", "steps": 100_000, "eval_every": 10_000,
-                             "time": "about 40 minutes on one core"}}
-
-
-def shipped_run(name: str, retrain: bool = False, smoke: bool = False, out_root="runs/retrained") -> Path:
-    """The shipped run folder ``name``, or, with ``retrain`` (or when it is missing), a fresh run
-    trained with the same options into ``out_root/name`` (300 steps in smoke mode); says loudly
-    that it retrains, and how long that takes."""
-    if name not in SHIPPED:
-        raise UsageError(f"no shipped checkpoint named {name!r}; the shipped ones are {', '.join(SHIPPED)}")
-    path = CHECKPOINTS / name
-    if not retrain and (path / POLICY).exists():
-        return path
-    opts = dict(SHIPPED[name])
-    env, time_needed = opts.pop("env"), opts.pop("time")
-    if smoke:
-        opts.update(steps=300, eval_every=100, start_steps=100, update_after=100)
-    steps = opts["steps"]
-    out = Path(out_root) / name
-    why = "RETRAIN is set" if retrain else f"{path} is missing"
-    print(f"WARNING: {why}: training {name} again into {out} ({steps:,} steps of {env}"
-          + ("" if smoke else f"; {time_needed}") + ")", file=sys.stderr, flush=True)
-    shutil.rmtree(out, ignore_errors=True)
-    train(make_config("td3", "popsan", env, eval_episodes=1 if smoke else 10, seed=0, **opts), out, progress=not smoke)
-    return out
-
-
-# -- rollout videos -------------------------------------------------------------------------------
-def rollout_frames(run_dir, policy: str = "best", chip: bool = False, episode: int = 0, max_steps: int = 300,
-                   size: int = 240) -> tuple[list, float]:
-    """RGB frames and the return of one evaluation episode of a run's deterministic policy, rendered
-    by gymnasium (``render_mode="rgb_array"``); ``chip=True`` acts through the simulated Loihi.
-
-    MuJoCo renders headless with ``MUJOCO_GL=egl`` (Mesa's EGL; set here unless already set) and
-    the classic-control tasks with pygame."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    pol = load_run(run_dir, policy)
-    if chip:
-        net, post = deployed_popsan(pol, "rollout --loihi", "deterministic")
-        sim = loihi.LoihiPopSAN(net, seed=pol.cfg.seed)
-        act = pol.act_fn(sim, post)
-    else:
-        act = pol.act
-    kwargs = {"render_mode": "rgb_array"}
-    if pol.cfg.env.split("-")[0] in ("HalfCheetah", "Hopper", "Walker2d", "Ant", "InvertedPendulum",
-                                     "InvertedDoublePendulum", "Humanoid", "Swimmer", "Reacher", "Pusher"):
-        kwargs.update(width=size, height=size)
-    env = pol.make_env(**kwargs)
-    obs, _ = env.reset(seed=evaluation_seeds(pol.cfg.seed, episode + 1)[episode])
-    try:
-        frames, total = [env.render()], 0.0
-    except (ImportError, RuntimeError, OSError, AttributeError) as exc:  # no GL context, no pygame, ...
-        raise UsageError(f"cannot render {pol.cfg.env} here ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
-                         "MuJoCo tasks need OpenGL: on a headless machine set MUJOCO_GL=egl (Mesa) or osmesa; "
-                         "classic-control tasks need pygame") from None
-    for _ in range(max_steps):
-        obs, rew, terminated, truncated, _ = env.step(act(obs))
-        total += float(rew)
-        frames.append(env.render())
-        if terminated or truncated:
-            break
-    env.close()
-    return frames, total
-
-
-def write_gif(frames: list, path, fps: int = 30, size: int | None = None) -> Path:
-    """An animated GIF (Pillow, matplotlib's own dependency) from RGB frames, written atomically."""
-    from PIL import Image
-
-    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
-    if size:
-        images = [im.resize((size, round(size * im.height / im.width))) for im in images]
-    buf = io.BytesIO()
-    images[0].save(buf, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, buf.getvalue())
-    return path
-
-
-def side_by_side(*clips: list) -> list:
-    """Frames of several clips placed side by side (the shorter ones hold their last frame)."""
-    n = max(len(c) for c in clips)
-    height = max(np.asarray(c[0]).shape[0] for c in clips)
-    out = []
-    for i in range(n):
-        row = []
-        for c in clips:
-            f = np.asarray(c[min(i, len(c) - 1)], dtype=np.uint8)
-            if f.shape[0] != height:  # pad to a common height
-                f = np.pad(f, ((0, height - f.shape[0]), (0, 0), (0, 0)))
-            row.append(f)
-        out.append(np.concatenate(row, axis=1))
-    return out
-
-
-def render_rollout(run_dirs, out, policy: str = "best", chip: bool = False, episode: int = 0, max_steps: int = 300,
-                   size: int = 240, fps: int = 30) -> dict:
-    """One evaluation episode of each run (side by side when several) as an animated GIF at ``out``."""
-    run_dirs = [run_dirs] if isinstance(run_dirs, (str, Path)) else list(run_dirs)
-    clips, returns = [], []
-    for d in run_dirs:
-        frames, ret = rollout_frames(d, policy, chip, episode, max_steps, size)
-        clips.append(frames)
-        returns.append(round(ret, 2))
-    frames = side_by_side(*clips) if len(clips) > 1 else clips[0]
-    path = write_gif(frames, out, fps, size=size * len(clips))
-    return {"written": str(path), "runs": [str(d) for d in run_dirs], "frames": len(frames), "returns": returns,
-            "policy": policy, "loihi": chip, "episode": episode}

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from popsan_lite import exercises as ex
-from popsan_lite.exercises import ExerciseError, solution
+from popsan_lite.course import exercises as ex
+from popsan_lite.course.exercises import ExerciseError, solution
 
 CASES = [("01.lif_step", ex.check_lif_step), ("01.firing_count", ex.check_firing_count),
          ("02.pseudo_gradient", ex.check_pseudo_gradient), ("02.bptt_step", ex.check_bptt_step),

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from popsan_lite.cli import main
-from popsan_lite.commands import CHECKPOINTS
+from popsan_lite.course.paths import CHECKPOINTS
 from popsan_lite.neuromorphic.nir import DEFAULT_DT, from_nir, to_nir
 from popsan_lite.rl.policy import load_run
 from popsan_lite.snn.networks import PopSAN, SpikingMLP

@@ -294,7 +294,7 @@ def test_energy_backend_sanafe_without_the_extra_says_how_to_install_it(monkeypa
     import sys
 
     from popsan_lite.cli import main
-    from popsan_lite.commands import CHECKPOINTS
+    from popsan_lite.course.paths import CHECKPOINTS
     monkeypatch.setitem(sys.modules, "sanafe", None)  # as if the optional package were not installed
     assert main(["energy", str(CHECKPOINTS / "ip_td3_popsan"), "--backend", "sanafe"]) == 2
     err = capsys.readouterr().err

@@ -281,7 +281,8 @@ def test_rollout_gif_of_a_mujoco_policy_and_its_loihi_twin(tmp_path, capsys):
     pytest.importorskip("PIL")
     from PIL import Image
 
-    from popsan_lite.commands import CHECKPOINTS, rollout_frames
+    from popsan_lite.course.paths import CHECKPOINTS
+    from popsan_lite.render import rollout_frames
     run = CHECKPOINTS / "ip_td3_popsan"
     try:
         frames, ret = rollout_frames(run, max_steps=20, size=64)
@@ -315,7 +316,7 @@ def test_loihi_and_convert_deploy_the_best_policy_by_default(tmp_path, monkeypat
 
 
 def test_shipped_checkpoints_load_and_retrain_loudly(tmp_path, capsys):
-    from popsan_lite.commands import CHECKPOINTS, SHIPPED, shipped_run
+    from popsan_lite.course.checkpoints import CHECKPOINTS, SHIPPED, shipped_run
     from popsan_lite.rl.policy import load_run
     for name in SHIPPED:  # every shipped folder is there, small, and records what trained it
         folder = shipped_run(name)

@@ -129,3 +129,20 @@ def test_energy_command_with_the_sanafe_backend(tmp_path, capsys):
     assert "--inferences must be at least 1, got 0" in capsys.readouterr().err
     assert main(["energy", str(tmp_path / "run"), "--inferences", "5"]) == 2
     assert "--inferences sets how many inferences SANA-FE simulates; add --backend sanafe" in capsys.readouterr().err
+
+
+def test_every_backend_answers_the_same_interface():
+    """Encoder spikes in; actions, per-layer spikes and counts out: the integer simulator and SANA-FE
+    agree on the spikes, layer by layer, and so on the decoded actions."""
+    from popsan_lite.neuromorphic import backends
+    from popsan_lite.neuromorphic.chip import ChipRun
+
+    sim = LoihiPopSAN(trained_like(obs_dim=3, act_dim=1, hidden=(16, 16)), seed=0)
+    x = sim.encode(np.random.default_rng(0).normal(size=(4, 3)))
+    runs = {name: backends.build(name, sim).infer(x) for name in backends.BACKENDS}
+    for run in runs.values():
+        assert isinstance(run, ChipRun) and run.actions.shape == (4, 1) and len(run.layers) == 3
+        assert all(layer.shape[:2] == (sim.T, 4) for layer in run.layers) and run.counts
+    ref, other = runs["opcount"], runs["sanafe"]
+    assert all(np.array_equal(a, b) for a, b in zip(ref.layers, other.layers))
+    assert np.array_equal(ref.actions, other.actions)

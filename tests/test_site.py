@@ -25,7 +25,7 @@ ARTIFACTS = Path(os.environ.get("POPSAN_ARTIFACTS", REPO / "notebooks" / "_build
 
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
-    from popsan_lite.site import build_site
+    from popsan_lite.course.site import build_site
 
     if os.environ.get("POPSAN_SITE_DIR"):  # a site built already (``python -m popsan_lite site``), checked as it is
         return Path(os.environ["POPSAN_SITE_DIR"]), {}

@@ -55,6 +55,7 @@ import numpy as np
 from ..snn.inference import calls_per_second
 from ..snn.networks import PopSAN
 from ..snn.neurons import check_hard_reset
+from .chip import ChipRun
 
 DECAY_UNITY, DECAY_SHIFT = 4096, 12  # 12-bit decays
 MSB_SHIFT = 6  # synaptic input and threshold are left-shifted by 6 bits
@@ -65,12 +66,15 @@ ENC_SCALE, ENC_THRESHOLD = 100, 99  # host sends int(A * 100); embedded-core thr
 
 @dataclass
 class LoihiOptions:
-    quantize: bool = True  # per-layer scale, 8-bit integer weights and bias, integer threshold
-    integer_decay: bool = True  # 12-bit decays by multiply-and-shift, truncating toward zero
-    bit_widths: bool = True  # 24-bit current (wraps) and voltage (saturates)
-    delays: bool = True  # one step of synaptic delay per layer, pipelined
-    integer_encoder: bool = True  # int(A * 100) from the host, integer IF encoder, threshold 99
-    stagger: bool = True  # with delays: start each layer one step after the one before
+    """Which of the chip's effects the simulation applies (all by default: the deployed chip).
+    The ``help`` of each field is what ``loihi --help`` shows for its switch."""
+
+    quantize: bool = field(default=True, metadata={"help": "per-layer scale, 8-bit integer weights and bias, integer threshold"})
+    integer_decay: bool = field(default=True, metadata={"help": "12-bit decays by multiply-and-shift, truncating toward zero"})
+    bit_widths: bool = field(default=True, metadata={"help": "24-bit current (wraps) and voltage (saturates)"})
+    delays: bool = field(default=True, metadata={"help": "one step of synaptic delay per layer, pipelined"})
+    integer_encoder: bool = field(default=True, metadata={"help": "int(A * 100) from the host, integer IF encoder, threshold 99"})
+    stagger: bool = field(default=True, metadata={"help": "with delays: start each layer one step after the one before"})
 
     @classmethod
     def float_reference(cls) -> LoihiOptions:
@@ -296,12 +300,19 @@ class LoihiPopSAN:
             compartments = x_enc.shape[2] + K + sum(l.bias.size for l in self.layers)
             c.neuron_updates_inactive += B * steps * compartments - (c.neuron_updates_active - active_before)
         counts = trains[-1].sum(0)
-        a = (counts / T).reshape(B, self.act_dim, self.out_pop)
-        a = (a * self.dec_w).sum(-1) + self.dec_b  # decoded on the host, full precision
-        if self.output == "tanh":
-            a = self.act_limit * np.tanh(a)
-        return {"actions": a, "counts": counts, "input": x_enc, "layers": trains,
+        return {"actions": self.decode(counts), "counts": counts, "input": x_enc, "layers": trains,
                 "chip_steps": chip if self.opt.delays else None}
+
+    def decode(self, counts: np.ndarray) -> np.ndarray:
+        """Output spike counts (B, act_dim * out_pop) over the window -> actions, on the host in full precision."""
+        a = (counts / self.T).reshape(counts.shape[0], self.act_dim, self.out_pop)
+        a = (a * self.dec_w).sum(-1) + self.dec_b
+        return self.act_limit * np.tanh(a) if self.output == "tanh" else a
+
+    def infer(self, spikes: np.ndarray):
+        """The backend interface (``backends.py``): encoder spikes (T, B, N_in) -> ``ChipRun``."""
+        out = self.run(np.zeros((spikes.shape[1], self.obs_dim)), spikes=spikes)
+        return ChipRun(out["actions"], out["layers"], self.counters.per_inference(), out["chip_steps"])
 
     def __call__(self, s) -> np.ndarray:
         return self.run(s)["actions"]

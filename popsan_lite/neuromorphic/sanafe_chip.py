@@ -54,6 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .chip import ChipRun
 from .loihi import LoihiPopSAN
 
 ENERGY_CATEGORIES = ("synapse", "dendrite", "soma", "network")
@@ -275,6 +276,21 @@ class SanafeLoihi:
                              f"got {spikes.shape}")
         out = [self._one(spikes[:, b]) for b in range(spikes.shape[1])]
         return [np.stack([o[k] for o in out]) for k in range(self.K)]
+
+    def infer(self, spikes: np.ndarray):
+        """The backend interface (``backends.py``): encoder spikes (T, B, N_in) -> ``ChipRun``, its
+        counts SANA-FE's measurements per inference, averaged over every inference run so far."""
+        trains = self.run(spikes)
+        layers = self.windows(trains)
+        per = self.result.per_inference()
+        counts = {"energy_uJ_per_inference": {k: round(v, 4) for k, v in per["energy_uJ"].items()},
+                  "sim_time_us_per_inference": round(per["sim_time_us"], 2),
+                  "modelled_inferences_per_s": round(per["modelled_inferences_per_s"], 1),
+                  "synaptic_events_per_inference": round(per["synaptic_events"], 1),
+                  "messages_per_inference": round(per["messages"], 1), "hops_per_inference": round(per["hops"], 1),
+                  "post_window_spikes_per_inference": [round(v, 2) for v in per["post_window_spikes"]]}
+        return ChipRun(self.sim.decode(layers[-1].sum(0)), layers, counts,
+                       [np.moveaxis(tr, 1, 0) for tr in trains], {"cores_used": self.cores_used, "note": DIFFERENCES})
 
     def windows(self, trains: list) -> list:
         """Each layer's spikes in its own T-step window, (T, B, n_k): what the integer simulator returns."""

@@ -9,6 +9,8 @@ checkpoint. To follow TD3-PopSAN from here to one update, read ``rl/offpolicy.py
 """
 from __future__ import annotations
 
+import errno
+
 import torch
 
 from ..snn.networks import ObsNormalizer
@@ -96,6 +98,12 @@ def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = T
                           desc=f"{cfg.algo}-{cfg.actor} {cfg.env}") as run.bar:
                     LOOPS[cfg.algo](run)
                 run.bar = None
+        except OSError as exc:
+            if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+                raise UsageError(f"the disk holding {folder.path} is full ({exc.strerror}) after step {run.step}; "
+                                 f"free some space and rerun with --resume: the run continues from its last complete "
+                                 f"checkpoint (every file is written whole or not at all)") from None
+            raise
         finally:
             eval_env.close()
             if run.tb is not None:

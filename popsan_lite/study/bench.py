@@ -20,7 +20,7 @@ from ..rl.config import make_config
 from ..rl.envs import EnvSpec
 from ..rl.td3 import TD3
 from ..rl.train import train
-from ..snn.inference import NumpyPopSAN, calls_per_second
+from ..snn.inference import NumpyPopSAN, calls_per_second, numpy_policy
 
 # (algo, actor, env, steps, level, extra options). Off-policy: warm-up shortened to 1,000 random
 # steps for these small budgets; otherwise the paper's hyperparameters.
@@ -81,6 +81,20 @@ def td3_update_flops(spec: EnvSpec, cfg, popsan: bool) -> float:
     critic_step = a_fwd + 2 * 2 * q_fwd + 2 * 3 * q_fwd  # target actor, 2 target critics, 2 critics fwd+bwd
     actor_step = 3 * a_fwd + 3 * q_fwd  # actor fwd+bwd, critic fwd+bwd (to the action)
     return critic_step + actor_step / cfg.policy_delay
+
+
+def single_inference_rates(popsan, mlp, seconds: float) -> dict:
+    """Inferences per second on one observation at the current torch threads: the deep actor and
+    PopSAN in torch, and PopSAN's single-observation path (NumPy where it applies)."""
+    one = torch.zeros(1, popsan.obs_dim)
+    with torch.no_grad():
+        mlp_rate = calls_per_second(lambda: mlp(one), seconds)
+        popsan_torch_rate = calls_per_second(lambda: popsan(one), seconds)
+    fast = numpy_policy(popsan)
+    kind = "numpy" if isinstance(fast, NumpyPopSAN) else "torch (probabilistic encoding has no NumPy path)"
+    return {"dnn_torch": round(mlp_rate), "popsan_torch": round(popsan_torch_rate),
+            "popsan_single_observation_path": round(calls_per_second(lambda: fast(one[0].numpy()), seconds)),
+            "popsan_single_observation_path_kind": kind}
 
 
 def speed(quick: bool = False, threads_list=(1, 2)) -> dict:

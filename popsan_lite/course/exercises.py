@@ -9,19 +9,17 @@ one; the notebooks' smoke runs use them, so CI checks every exercise end to end)
 from __future__ import annotations
 
 import importlib.util
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from .neuromorphic.loihi import integer_decay as reference_integer_decay
-from .neuromorphic.loihi import map_layer
-from .rl.ppo import gae as reference_gae
-from .snn.coding import EPS, PopulationDecoder, deterministic_spikes
-from .snn.neurons import D_C, D_V, V_TH, WINDOW, simulate_lif
-from .snn.ratesan import RateSAN
-
-SOLUTIONS = Path(__file__).resolve().parents[1] / "notebooks" / "solutions"
+from ..neuromorphic.loihi import integer_decay as reference_integer_decay
+from ..neuromorphic.loihi import map_layer
+from ..rl.ppo import gae as reference_gae
+from ..snn.coding import EPS, PopulationDecoder, deterministic_spikes
+from ..snn.neurons import D_C, D_V, V_TH, WINDOW, simulate_lif
+from ..snn.ratesan import RateSAN
+from .paths import SOLUTIONS
 
 
 class ExerciseError(AssertionError):

@@ -20,10 +20,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from .rl.config import UsageError
-
-REPO = Path(__file__).resolve().parents[1]
-NOTEBOOKS = REPO / "notebooks"
+from ..rl.config import UsageError
+from .paths import NOTEBOOKS, README
 
 
 def execute_notebooks(dest: Path, smoke: bool, timeout: int = 1800) -> dict:
@@ -62,7 +60,7 @@ def stage(src: Path, executed: Path) -> None:
                          'pip install "popsan_lite[site]"') from None
     shutil.copy(NOTEBOOKS / "site" / "conf.py", src / "conf.py")
     index = (NOTEBOOKS / "site" / "index.md").read_text()
-    shutil.copy(REPO / "README.md", src / "README.md")
+    shutil.copy(README, src / "README.md")
     shutil.copy(NOTEBOOKS / "course.md", src / "course.md")
     (src / "notebooks").mkdir()
     for nb in sorted(executed.glob("[0-9][0-9]_*.ipynb")):
