@@ -1,5 +1,6 @@
 """Every notebook is committed stripped, uses kernel python3, follows the house layout, and
 executes top to bottom in smoke mode (POPSAN_SMOKE=1) in a fresh kernel."""
+import ast
 import re
 from pathlib import Path
 
@@ -18,6 +19,37 @@ def test_notebooks_exist_and_are_numbered_in_reading_order():
     assert numbers[0] == 1 and numbers == sorted(set(numbers)), names
 
 
+def smoke_mode_asserts(code_cells) -> int:
+    """Assert statements that run in smoke mode: outside the exercise checks and outside any branch
+    whose condition reads SMOKE (a teaching-budget-only check does not count)."""
+    count = 0
+    for cell in code_cells:
+        if "exercise(" in cell.source:
+            continue
+        try:
+            tree = ast.parse(cell.source)
+        except SyntaxError:  # IPython magics
+            continue
+
+        def visit(node, guarded):
+            nonlocal count
+            if isinstance(node, ast.Assert) and not guarded:
+                count += 1
+            if isinstance(node, ast.If) and "SMOKE" in ast.unparse(node.test):
+                guarded = True
+            for child in ast.iter_child_nodes(node):
+                visit(child, guarded)
+        visit(tree, False)
+    return count
+
+
+def test_the_assert_count_cannot_be_fooled():
+    cells = [nbformat.v4.new_code_cell(s) for s in (
+        "x = 1\nassert x == 1", "if not SMOKE:\n    assert slow()", "exercise('a', f)\nassert True",
+        "for i in range(3):\n    assert i < 3", "# assert in a comment only")]
+    assert smoke_mode_asserts(cells) == 2
+
+
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
 def test_notebook_layout(path):
     nb = nbformat.read(path, as_version=4)
@@ -31,7 +63,7 @@ def test_notebook_layout(path):
     first, last = nb.cells[0], nb.cells[-1]
     assert first.cell_type == "markdown" and "Time:" in first.source and "learn" in first.source
     assert last.cell_type == "markdown" and "Exercises" in last.source
-    assert any("assert " in c.source for c in code), "a notebook asserts its own key results"
+    assert smoke_mode_asserts(code) >= 2, "a notebook asserts its own key results, in smoke mode too"
     assert any("popsan_lite" in c.source for c in code), "notebooks import the library"
 
 

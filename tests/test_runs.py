@@ -267,11 +267,12 @@ def test_tensorboard_missing_is_one_sentence(tmp_path, capsys, monkeypatch):
 
 def test_the_ppo_reference_preset(tmp_path, monkeypatch):
     import popsan_lite.rl.train as rl_train
-    from popsan_lite.cli import build_parser, run_train
+    from popsan_lite.cli import build_parser
     seen = {}
     monkeypatch.setattr(rl_train, "train", lambda cfg, out, **kw: seen.setdefault("cfg", cfg))
     argv = ["train", "--preset", "ppo_reference", "--eval-every", "200000", "--out", str(tmp_path / "r")]
-    run_train(build_parser(argv).parse_args(argv), argv)
+    args = build_parser(argv).parse_args(argv)
+    args.handler(args)
     cfg = seen["cfg"]  # the preset, with the explicit --eval-every on top
     assert (cfg.algo, cfg.steps, cfg.rollout_steps, cfg.num_envs, cfg.eval_every) == ("ppo", 10_000_000, 1000, 10, 200_000)
 
@@ -403,3 +404,80 @@ def test_evaluate_with_a_negative_seed_is_one_sentence(tmp_path, capsys):
     train(tiny_td3(steps=300), tmp_path / "r", progress=False)
     err = one_sentence(capsys, 2, ["evaluate", str(tmp_path / "r"), "--seed", "-5", "--episodes", "1"])
     assert "--seed must lie in [0, 2^32 - 1]" in err
+
+
+def test_resume_with_a_preset_names_the_preset(tmp_path, capsys):
+    train(tiny_td3(steps=300), tmp_path / "r", progress=False)
+    err = one_sentence(capsys, 2, ["train", "--resume", "--preset", "ppo_reference", "--out", str(tmp_path / "r")])
+    assert "--preset ppo_reference sets a new run's options" in err and "--algo" not in err
+
+
+def test_a_full_disk_during_a_checkpoint_is_one_sentence_and_resume_works(tmp_path, capsys, monkeypatch):
+    import errno
+
+    import popsan_lite.rl.runs as runs
+
+    real, calls = runs.atomic_write_bytes, {"n": 0}
+
+    def fills_up(path, data):
+        calls["n"] += 1
+        if calls["n"] > 6:  # the first evaluation's files are written, then the disk is full
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(path, data)
+    monkeypatch.setattr(runs, "atomic_write_bytes", fills_up)
+    err = one_sentence(capsys, 2, ["train", "--out", str(tmp_path / "r"), "--steps", "600", "--eval-every", "300",
+                                   "--eval-episodes", "1", "--hidden", "32", "32", "--actor", "mlp", "--quiet"])
+    assert "is full (No space left on device)" in err and "rerun with --resume" in err
+    monkeypatch.setattr(runs, "atomic_write_bytes", real)
+    assert main(["train", "--resume", "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    assert int(read_progress(tmp_path / "r" / "progress.csv")[-1]["step"]) == 600
+
+
+@pytest.mark.parametrize("command", ["export-nir", "rollout"])
+def test_output_paths_are_checked_before_the_work(command, tmp_path, capsys):
+    from popsan_lite.course.paths import CHECKPOINTS
+
+    run = str(CHECKPOINTS / "ip_td3_popsan")
+    (tmp_path / "a_folder").mkdir()
+    for out, message in ((tmp_path / "missing" / "x.out", "does not exist"), (tmp_path / "a_folder", "is a folder")):
+        argv = [command, run, str(out)] if command == "export-nir" else [command, run, "--out", str(out)]
+        assert message in one_sentence(capsys, 2, argv)
+
+
+def test_loihi_on_a_read_only_run_folder_prints_its_result(tmp_path, capsys):
+    import os
+    import shutil
+
+    from popsan_lite.course.paths import CHECKPOINTS
+
+    if os.geteuid() == 0:  # root writes anyway: make the result's path unwritable instead
+        shutil.copytree(CHECKPOINTS / "ip_td3_popsan", tmp_path / "r")
+        (tmp_path / "r" / "loihi.json").mkdir()
+    else:
+        shutil.copytree(CHECKPOINTS / "ip_td3_popsan", tmp_path / "r")
+        os.chmod(tmp_path / "r", 0o555)
+    assert main(["loihi", str(tmp_path / "r"), "--episodes", "1"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["loihi"]["mean_return"] > 0 and "could not be written" in err and "Traceback" not in err
+
+
+def test_every_field_has_one_kind_and_only_method_fields_label_a_variant():
+    """One record of what each config field is: resume may change execution fields only, and a report
+    labels a variant by method fields only (a new scheduling option cannot become a Table 1 row)."""
+    from popsan_lite.rl.config import EXECUTION, FIELDS, KINDS, NOT_A_VARIANT, fields_of, run_identity
+    from popsan_lite.study.report import variant
+
+    assert all(f.metadata["kind"] in KINDS for f in FIELDS.values())
+    assert set(EXECUTION) == {"threads", "device", "metrics_every"}
+    base = make_config("td3", "popsan", "Hopper-v5")
+    changed = {"steps": 5, "seed": 3, "eval_every": 7, "eval_episodes": 2, "max_ep_len": 50, "replay_size": 999,
+               "start_steps": 11, "update_after": 12, "threads": 2, "metrics_every": 3}
+    assert set(changed) | {"device", "version", "commit", "command"} == set(NOT_A_VARIANT)
+    for name, value in changed.items():
+        assert variant(make_config("td3", "popsan", "Hopper-v5", **{name: value})) == variant(base), name
+    assert variant(make_config("td3", "popsan", "Hopper-v5", timesteps=15)) != variant(base)
+    assert variant(make_config("td3", "popsan", "Hopper-v5", polyak=0.99)) != variant(base)
+    # the identity a checkpoint must share with config.json: method and schedule, never execution or the budget
+    assert run_identity(make_config("td3", "popsan", threads=4, steps=10**6)) == run_identity(make_config("td3", "popsan"))
+    assert run_identity(make_config("td3", "popsan", seed=1)) != run_identity(make_config("td3", "popsan"))
+    assert "algo" in fields_of("method") and "seed" in fields_of("schedule")

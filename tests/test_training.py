@@ -41,8 +41,9 @@ def rows(run_dir):
 
 
 @pytest.mark.parametrize("algo", ["td3", "ddpg", "sac", "ppo"])
-@pytest.mark.parametrize("actor", ["popsan", "mlp"])
+@pytest.mark.parametrize("actor", ["popsan", "mlp", "ratesan", "popmlp"])
 def test_every_algorithm_and_actor_writes_a_valid_run_folder(algo, actor, tmp_path):
+    """The whole matrix: every algorithm trains every actor (4 x 4) into a valid run folder."""
     summary = train(tiny(algo, actor), tmp_path / "run", progress=False)
     run = tmp_path / "run"
     for name in ("config.json", "progress.csv", "checkpoint.pt", "policy.pt", "best_policy.pt", "curve.png"):

@@ -23,9 +23,10 @@ fraction below 2^-6: up to 6 halvings, i.e. every step of a T <= 7 window) and d
 24-bit registers (the integer simulator counts any overflow). Spikes reach the next layer one chip
 step later, as in the pipelined integer simulator; every LIF compartment is serviced at every
 one of the T + K chip steps of an inference. Within its T-step window each layer's spikes are the
-integer simulator's (``tests/test_sanafe.py`` checks it step by step); after the window SANA-FE
-keeps integrating what is left of u, so a layer may fire a few more spikes that nothing reads
-(the integer simulator stops the layer there): they are reported as ``post_window_spikes``.
+integer simulator's (``tests/test_sanafe.py`` checks it step by step); after the window both
+keep integrating what is left of u on the remaining chip steps, so a layer may fire a few more
+spikes that nothing reads (the two still agree step by step there): they are reported as
+``post_window_spikes``.
 
 Energy, by SANA-FE's categories (Joules per event, from its ``loihi.yaml``): synapse (35.5 pJ per
 synaptic event on a dense core, against Davies et al.'s 23.6 pJ minimum that the op-count model
