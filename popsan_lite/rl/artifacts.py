@@ -16,7 +16,9 @@ from pathlib import Path
 
 CONFIG, PROGRESS, METRICS, CURVE = "config.json", "progress.csv", "metrics.csv", "curve.png"
 CHECKPOINT, POLICY, BEST_POLICY, LOCK = "checkpoint.pt", "policy.pt", "best_policy.pt", ".lock"
-TENSORBOARD, LOGS = "tensorboard", "logs"
+TENSORBOARD = "tensorboard"
+# a sweep folder (study/sweep.py): the spec it was swept with, its lock, the runs' logs, the report
+SWEEP_SPEC, SWEEP_LOCK, SWEEP_LOGS, SWEEP_REPORT, SUBMITIT = "spec.toml", ".sweep.lock", "logs", "report", "submitit"
 POLICY_FILES = {"best": BEST_POLICY, "final": POLICY}  # --policy NAME -> its file
 CONVERSION_GLOB, LOIHI_GLOB = "conversion_T*.json", "loihi*.json"
 

@@ -16,7 +16,7 @@ import torch
 from ..snn.networks import ObsNormalizer
 from ..version import __version__
 from .algorithms import LOOPS, build_agent
-from .artifacts import BEST_POLICY, CHECKPOINT, POLICY, PROGRESS
+from .artifacts import BEST_POLICY, CHECKPOINT, POLICY, PROGRESS, TENSORBOARD
 from .config import TrainConfig, UsageError, resume_config
 from .envs import env_spec, make_env
 from .runs import Run, RunFolder, git_commit, load_checkpoint, write_progress
@@ -37,7 +37,7 @@ def tensorboard_writer(folder: RunFolder):
     except ImportError:
         raise UsageError("--tensorboard needs the tensorboard package, which is not installed; install it with "
                          'pip install "popsan_lite[tensorboard]" or leave --tensorboard out') from None
-    return SummaryWriter(str(folder / "tensorboard"))
+    return SummaryWriter(str(folder / TENSORBOARD))
 
 
 def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = True, steps: int | None = None,

@@ -261,15 +261,76 @@ NOTE = ("\n\n(a) *max of mean*: the maximum over evaluation steps of the across-
         "gym -v3.\n")
 
 
+# The paper's claims about Table 1 / Fig. 4, as (claim, method a, method b): the family that the
+# comparisons table tests, per task, with Holm's correction over all of them (``study/stats.py``).
+CLAIMS = [
+    ("PopSAN above RateSAN at T = 5", "TD3 PopSAN", "TD3 RateSAN (T=5)"),
+    ("PopSAN above DNN-SNN (5, hard)", "TD3 PopSAN", "TD3 DNN-SNN (5, H, GPU)"),
+    ("PopSAN above DNN-SNN (5, soft)", "TD3 PopSAN", "TD3 DNN-SNN (5, S, GPU)"),
+    ("soft above hard reset (DNN-SNN, T = 5)", "TD3 DNN-SNN (5, S, GPU)", "TD3 DNN-SNN (5, H, GPU)"),
+    ("PopSAN on Loihi within a few percent of PopSAN", "TD3 PopSAN (5, H, Loihi)", "TD3 PopSAN"),
+    ("PopSAN level with the deep actor", "TD3 PopSAN", "TD3 deep actor"),
+]
+PAPER_POPSAN = "PopSAN (5, H, GPU)"  # the paper's score each task is normalised by for the across-task statistics
+
+
+def seed_values(agg: dict, deployed: dict) -> dict:
+    """(method, env) -> [(seed, value, run folder)]: what each seed contributes to statistic (b)
+    (its best evaluation over the steps every seed of its group reached) or its converted /
+    deployed return. ``agg`` and ``deployed``: what ``aggregate`` and ``deployed_results`` return."""
+    out = {(f"{algo.upper()} {label}", env): list(g["per_seed"]) for (algo, label, env), g in agg.items()}
+    out.update({(f"{algo.upper()} {label}", env): list(per_seed)
+                for (algo, label, _, env), per_seed in deployed.items()})
+    return out
+
+
+def read_seeds_csv(path) -> dict:
+    """A committed ``seeds.csv`` as ``seed_values`` returns it: (method, env) -> [(seed, value, run)]."""
+    out = defaultdict(list)
+    with open(path) as f:
+        for row in csv.DictReader(f):
+            out[(row["method"], row["env"])].append((int(row["seed"]), float(row["value"]), row["run"]))
+    return dict(out)
+
+
+def claim_comparisons(values: dict, claims=None) -> list:
+    """Welch's test of every claim on every task where both methods have at least 2 seeds, Holm over
+    them all (one family). ``values``: ``seed_values``'s (method, env) -> [(seed, value, ...)]."""
+    from . import stats
+
+    envs = sorted({env for _, env in values})
+    tests = []
+    for claim, a, b in claims or CLAIMS:
+        for env in envs:
+            va, vb = values.get((a, env), []), values.get((b, env), [])
+            if len(va) >= 2 and len(vb) >= 2:
+                tests.append(stats.welch([v[1] for v in va], [v[1] for v in vb], claim, env, a, b))
+    return stats.correct(tests)
+
+
+def across_tasks(values: dict, reps: int = 2000) -> dict:
+    """IQM and probability of improvement over tasks (rliable), scores normalised by the paper's
+    PopSAN score of each task; only methods with the same seeds on every task."""
+    from . import stats
+
+    envs = sorted({env for _, env in values if PAPER_TABLE1[PAPER_POPSAN].get(env.split("-")[0])})
+    scores = {}
+    for method in sorted({m for m, _ in values}):
+        per_env = [{s: v for s, v, *_ in values.get((method, env), [])} for env in envs]
+        seeds = set.intersection(*(set(p) for p in per_env)) if per_env else set()
+        if len(envs) >= 2 and len(seeds) >= 2:
+            scores[method] = np.array([[p[s] / PAPER_TABLE1[PAPER_POPSAN][env.split("-")[0]][0]
+                                        for p, env in zip(per_env, envs)] for s in sorted(seeds)])
+    return {"tasks": envs, **stats.aggregate_across_tasks(scores, reps)} if scores else {"tasks": envs}
+
+
 def per_seed_rows(agg: dict, deployed: dict, root) -> list[list]:
     """One row per (method, task, seed) of the table: the value that seed contributes, i.e. its best
     evaluation (statistic (b); over the steps every seed of its group reached) or its converted /
     deployed return, and the run folder it comes from; for significance tests across seeds.
     ``agg`` and ``deployed``: what ``aggregate`` and ``deployed_results`` return."""
-    cells = [(algo, label, env, g["per_seed"]) for (algo, label, env), g in agg.items()]
-    cells += [(algo, label, env, per_seed) for (algo, label, _, env), per_seed in deployed.items()]
-    rows = [[f"{algo.upper()} {label}", env, seed, f"{v:.1f}", Path(d).relative_to(root).as_posix()]
-            for algo, label, env, per_seed in cells for seed, v, d in per_seed]
+    rows = [[method, env, seed, f"{v:.1f}", Path(d).relative_to(root).as_posix()]
+            for (method, env), per_seed in seed_values(agg, deployed).items() for seed, v, d in per_seed]
     return sorted(rows, key=lambda r: (r[0], r[1], r[2]))
 
 
@@ -325,6 +386,18 @@ def write_report(root, out, window: int = 3) -> dict:
     writer.writerow(["method", "env", "seed", "value", "run"])
     writer.writerows(per_seed_rows(agg, deployed, root))
     atomic_write_bytes(out / "seeds.csv", buf.getvalue().encode())
+    tests = claim_comparisons(seed_values(agg, deployed))  # the paper's claims, with Holm over all of them
+    if tests:
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=list(tests[0].row()), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(t.row() for t in tests)
+        atomic_write_bytes(out / "comparisons.csv", buf.getvalue().encode())
+        lines = [f"# The paper's claims, tested (statistic (b), per-seed values; Welch, Holm over {len(tests)} tests)",
+                 "", "| claim | task | difference (95% CI) | Welch t (df) | p | Holm p | finding |", "|---|" * 7]
+        lines += [f"| {t.claim} | {t.env} | {t.difference:+.0f} ({t.ci_low:+.0f} to {t.ci_high:+.0f}) | "
+                  f"{t.t:.2f} ({t.df:.1f}) | {t.p:.3g} | {t.p_holm:.3g} | {t.verdict()} |" for t in tests]
+        atomic_write_bytes(out / "comparisons.md", ("\n".join(lines) + "\n").encode())
     figures = []
     for algo, env in sorted({(k[0], k[2]) for k in agg}):
         fig = Figure(figsize=(6.5, 3.8))
@@ -346,5 +419,6 @@ def write_report(root, out, window: int = 3) -> dict:
         atomic_write_bytes(path, b.getvalue())
         figures.append(str(path))
     return {"runs": len(runs), "groups": len(agg),
-            "skipped": [{"path": str(p), "reason": reason} for p, reason in skipped], "table_csv": str(out / "table1.csv"), "seeds_csv": str(out / "seeds.csv"),
+            "skipped": [{"path": str(p), "reason": reason} for p, reason in skipped],
+            "comparisons": [t.sentence() for t in tests], "table_csv": str(out / "table1.csv"), "seeds_csv": str(out / "seeds.csv"),
             "table_md": str(out / "table1.md"), "figures": figures}

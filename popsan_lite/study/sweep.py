@@ -49,7 +49,18 @@ import time
 import tomllib
 from pathlib import Path
 
-from ..rl.artifacts import CHECKPOINT, PROGRESS, conversion_result, loihi_result, stale_reason
+from ..rl.artifacts import (
+    CHECKPOINT,
+    PROGRESS,
+    SUBMITIT,
+    SWEEP_LOCK,
+    SWEEP_LOGS,
+    SWEEP_REPORT,
+    SWEEP_SPEC,
+    conversion_result,
+    loihi_result,
+    stale_reason,
+)
 from ..rl.config import FIELDS, TrainConfig, UsageError, make_config
 from ..rl.runs import RunFolder, exclusive_lock, read_progress
 from ..snn.neurons import RESETS
@@ -71,7 +82,6 @@ POST_SECONDS_PER_EPISODE = {"convert": 12 * 1000 / 2500, "loihi": 1000 / 2500 + 
 
 
 BACKENDS = ("local", "ray", "slurm")
-SWEEP_LOCK = ".sweep.lock"
 # The post-steps a row may ask for, their options, and which runs they apply to.
 POST_OPTIONS = {"convert": {"timesteps", "reset", "episodes"}, "loihi": {"episodes"}}
 
@@ -330,7 +340,7 @@ def run_task(root: str, task: Task, threads: int = 1, device: str | None = None)
     """Run what ``task`` still needs, each command a subprocess whose output goes to
     ``<sweep>/logs/<run>.log``. Returns {name, ok, best_return, log, failed_command}."""
     root = Path(root)
-    log = root / "logs" / (task.name.replace("/", "__") + ".log")
+    log = root / SWEEP_LOGS / (task.name.replace("/", "__") + ".log")
     log.parent.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
     for cmd in task_commands(root, task, threads, device):
@@ -376,7 +386,7 @@ def run_ray(root, tasks, cpus_per_run, gpus_per_run, on_done, address=None, num_
                 on_done(ray.get(ref))
             except Exception as exc:  # a task that failed even after its retries
                 t = refs[ref]
-                on_done({"name": t.name, "ok": False, "log": str(Path(root) / "logs"), "failed_command": f"(ray: {exc})"})
+                on_done({"name": t.name, "ok": False, "log": str(Path(root) / SWEEP_LOGS), "failed_command": f"(ray: {exc})"})
 
 
 class SlurmJob:
@@ -400,7 +410,7 @@ def run_slurm(root, tasks, on_done, partition=None, time_min=240, cpus_per_run=1
     except ImportError:
         raise UsageError('--backend slurm needs submitit, which is not installed; install it with '
                          'pip install "popsan_lite[slurm]"') from None
-    executor = submitit.AutoExecutor(folder=str(Path(root) / "submitit" / "%j"), cluster="local" if local else None)
+    executor = submitit.AutoExecutor(folder=str(Path(root) / SUBMITIT / "%j"), cluster="local" if local else None)
     params = {"timeout_min": time_min, "cpus_per_task": cpus_per_run, "slurm_array_parallelism": parallelism}
     if not local:
         params.update(slurm_partition=partition, gpus_per_node=gpus_per_run) if partition else params.update(gpus_per_node=gpus_per_run)
@@ -450,7 +460,7 @@ def _sweep(spec: dict, root: Path, tasks: list, opts: SweepOptions) -> dict:
     from tqdm.auto import tqdm
 
     backend, workers, threads, progress, device = opts.backend, opts.workers, opts.threads, opts.progress, opts.device
-    (root / "spec.toml").write_bytes(Path(spec["sweep"]["path"]).read_bytes())  # the spec this folder was swept with
+    (root / SWEEP_SPEC).write_bytes(Path(spec["sweep"]["path"]).read_bytes())  # the spec this folder was swept with
     todo = [t for t in tasks if state(root, t) != "done"]
     total = sum(t.config().steps for t in tasks)
     results, started = [], time.perf_counter()
@@ -507,7 +517,7 @@ def _sweep(spec: dict, root: Path, tasks: list, opts: SweepOptions) -> dict:
     summary = {"sweep": spec["sweep"]["name"], "out": str(root), "backend": backend, "runs": len(tasks),
                "ran_now": len(todo), "failed": failed, "wall_seconds": round(time.perf_counter() - started, 1)}
     if opts.report and not failed:
-        summary["report"] = write_report(root, root / "report", spec.get("report", {}).get("smooth", 3))
+        summary["report"] = write_report(root, root / SWEEP_REPORT, spec.get("report", {}).get("smooth", 3))
     return summary
 
 

@@ -1,0 +1,149 @@
+"""Statistics as the field reports them: per comparison of two methods on one task, the difference
+of means with its 95% confidence interval, Welch's t with its Welch-Satterthwaite degrees of
+freedom and a two-sided p value (``scipy.stats.ttest_ind(equal_var=False)``), Holm's correction
+over the family of comparisons a text states, and how many seeds a difference of the measured
+size would need (the power of Welch's test, from the noncentral t); across tasks, the
+interquartile mean with stratified-bootstrap confidence intervals and the probability of
+improvement of Agarwal et al. 2021 ("Deep RL at the edge of the statistical precipice"), through
+their library ``rliable`` (the ``stats`` extra; ``aggregate_across_tasks`` says so when it is
+absent).
+
+At 3 seeds Welch's degrees of freedom are about 2 to 4, so the two-sided 5% critical value of t
+is 2.8 to 4.3: a t of 3 is a p of about 0.1, not evidence. A comparison that is not significant
+after the correction is reported as "not detected at n seeds", never as equality.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import stats
+
+
+@dataclass
+class Comparison:
+    """Method ``a`` against method ``b`` on one task, per-seed values (Welch's two-sample test)."""
+
+    claim: str
+    env: str
+    a: str
+    b: str
+    n_a: int
+    n_b: int
+    mean_a: float
+    mean_b: float
+    difference: float  # mean_a - mean_b
+    ci_low: float  # 95% confidence interval of the difference (Welch)
+    ci_high: float
+    t: float
+    df: float  # Welch-Satterthwaite
+    p: float  # two-sided
+    p_holm: float = math.nan  # Holm-adjusted over the family the comparison was tested in
+    family: int = 1  # how many comparisons that family holds
+    seeds_for_80_percent_power: int | None = None  # per method, at the measured means and spreads
+
+    def verdict(self, alpha: float = 0.05) -> str:
+        """The finding in words: a direction at ``alpha`` after Holm, or "not detected at n seeds"."""
+        if self.p_holm < alpha:
+            sign = ">" if self.difference > 0 else "<"
+            return f"{self.a} {sign} {self.b} (Holm-adjusted p = {self.p_holm:.3g} over {self.family} tests)"
+        need = self.seeds_for_80_percent_power
+        more = (f"; about {need} seeds per method would detect a difference this size 80% of the time" if need
+                else "; a difference this size would need more than 1000 seeds per method" if self.difference else "")
+        return (f"not detected at {min(self.n_a, self.n_b)} seeds (Holm-adjusted p = {self.p_holm:.3g} over "
+                f"{self.family} tests){more}")
+
+    def sentence(self) -> str:
+        """Difference, interval, t, df and p, as a results section writes them."""
+        return (f"{self.a} - {self.b} on {self.env}: {self.difference:+.0f} (95% CI {self.ci_low:+.0f} to "
+                f"{self.ci_high:+.0f}), Welch t({self.df:.1f}) = {self.t:.2f}, p = {self.p:.3g}, "
+                f"Holm-adjusted p = {self.p_holm:.3g}: {self.verdict()}")
+
+    def row(self) -> dict:
+        return {**asdict(self), "verdict": self.verdict()}
+
+
+def welch(a, b, claim: str = "", env: str = "", name_a: str = "a", name_b: str = "b",
+          confidence: float = 0.95) -> Comparison:
+    """Welch's test of mean(a) = mean(b) on per-seed values, with the interval of the difference."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if len(a) < 2 or len(b) < 2:
+        raise ValueError(f"Welch's test needs at least 2 seeds per method, got {len(a)} and {len(b)}")
+    res = stats.ttest_ind(a, b, equal_var=False)
+    ci = res.confidence_interval(confidence)
+    return Comparison(claim, env, name_a, name_b, len(a), len(b), float(a.mean()), float(b.mean()),
+                      float(a.mean() - b.mean()), float(ci.low), float(ci.high), float(res.statistic),
+                      float(res.df), float(res.pvalue),
+                      seeds_for_80_percent_power=seeds_for_power(a, b))
+
+
+def holm(pvalues) -> list[float]:
+    """Holm's step-down adjusted p values (Holm 1979): the i-th smallest of m is multiplied by
+    m - i + 1, the running maximum keeps them ordered, and each is capped at 1."""
+    p = np.asarray(pvalues, dtype=float)
+    order = np.argsort(p)
+    m = len(p)
+    adjusted = np.empty(m)
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, (m - rank) * p[i])
+        adjusted[i] = min(1.0, running)
+    return adjusted.tolist()
+
+
+def correct(comparisons: list[Comparison]) -> list[Comparison]:
+    """Holm over the given family (in place); returns it."""
+    for c, adj in zip(comparisons, holm([c.p for c in comparisons])):
+        c.p_holm, c.family = adj, len(comparisons)
+    return comparisons
+
+
+def welch_power(diff: float, sd_a: float, sd_b: float, n: int, alpha: float = 0.05) -> float:
+    """Power of the two-sided Welch test with n seeds per method, for a true difference ``diff``."""
+    va, vb = sd_a ** 2 / n, sd_b ** 2 / n
+    if va + vb == 0:
+        return 1.0 if diff else alpha
+    df = (va + vb) ** 2 / (va ** 2 / (n - 1) + vb ** 2 / (n - 1))
+    ncp = abs(diff) / math.sqrt(va + vb)
+    crit = stats.t.ppf(1 - alpha / 2, df)
+    return float(stats.nct.sf(crit, df, ncp) + stats.nct.cdf(-crit, df, ncp))
+
+
+def seeds_for_power(a, b, power: float = 0.8, alpha: float = 0.05, most: int = 1000) -> int | None:
+    """The fewest seeds per method at which Welch's test detects the measured difference with
+    ``power``, taking the measured means and standard deviations as the truth (None: no
+    difference, or more than ``most``)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    diff, sa, sb = a.mean() - b.mean(), a.std(ddof=1), b.std(ddof=1)
+    if diff == 0:
+        return None
+    for n in range(2, most + 1):
+        if welch_power(diff, sa, sb, n, alpha) >= power:
+            return n
+    return None
+
+
+def aggregate_across_tasks(scores: dict, reps: int = 2000, seed: int = 0) -> dict:
+    """Interquartile mean over (seed, task) of each method's normalised scores, with 95%
+    stratified-bootstrap intervals, and the probability of improvement of every pair, by rliable.
+
+    ``scores``: method -> array (seeds, tasks) of normalised scores, tasks in one order for all.
+    Returns {"iqm": {method: (point, low, high)}, "probability_of_improvement": {(x, y): (point,
+    low, high)}}, or {"missing": sentence} where rliable is not installed."""
+    try:
+        from rliable import library as rly
+        from rliable import metrics
+    except ImportError:
+        return {"missing": 'the across-task statistics need rliable: pip install "popsan_lite[stats]"'}
+    np.random.seed(seed)  # rliable's bootstrap draws from NumPy's global generator
+    scores = {k: np.asarray(v, dtype=float) for k, v in scores.items()}
+    points, intervals = rly.get_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]),
+                                                   reps=reps)
+    iqm = {k: (float(points[k][0]), float(intervals[k][0, 0]), float(intervals[k][1, 0])) for k in scores}
+    names = list(scores)
+    pairs = {f"{x}\x1f{y}": (scores[x], scores[y]) for x in names for y in names if x != y}
+    poi_points, poi_intervals = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps)
+    flat = lambda a: np.ravel(a).astype(float)
+    poi = {tuple(k.split("\x1f")): (flat(poi_points[k])[0], *flat(poi_intervals[k])[:2]) for k in pairs}
+    return {"iqm": iqm, "probability_of_improvement": poi}

@@ -1,0 +1,80 @@
+"""The statistics of the report against numbers written by hand: Welch's t, its degrees of freedom
+and interval, Holm's correction, the power estimate, the verdict's wording, and the across-task
+IQM and probability of improvement (rliable, the ``stats`` extra)."""
+import math
+
+import numpy as np
+import pytest
+from scipy import stats as st
+
+from popsan_lite.study import stats
+from popsan_lite.study.report import claim_comparisons
+
+
+def test_welch_by_hand():
+    # a = 1, 2, 3: mean 2, s^2 = 1;  b = 4, 6, 8: mean 6, s^2 = 4;  se^2 = 1/3 + 4/3 = 5/3
+    c = stats.welch([1, 2, 3], [4, 6, 8])
+    assert c.difference == -4.0
+    assert c.t == pytest.approx(-4 / math.sqrt(5 / 3), rel=1e-12)  # -3.0984
+    assert c.df == pytest.approx((5 / 3) ** 2 / ((1 / 3) ** 2 / 2 + (4 / 3) ** 2 / 2), rel=1e-12)  # 50/17
+    assert c.p == pytest.approx(2 * st.t.sf(4 / math.sqrt(5 / 3), 50 / 17), rel=1e-9)  # 0.0548
+    half = st.t.ppf(0.975, 50 / 17) * math.sqrt(5 / 3)
+    assert (c.ci_low, c.ci_high) == (pytest.approx(-4 - half), pytest.approx(-4 + half))
+    with pytest.raises(ValueError, match="at least 2 seeds"):
+        stats.welch([1.0], [2.0, 3.0])
+
+
+def test_holm_by_hand():
+    # sorted 0.005, 0.01, 0.03, 0.04 times 4, 3, 2, 1 -> 0.02, 0.03, 0.06, 0.04 -> running max 0.06
+    assert stats.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert stats.holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])  # capped at 1
+
+
+def test_power_reproduces_the_textbook_sample_size():
+    """d = 1 at 5% two-sided and 80% power: 17 per group (Cohen 1988, Table 2.4.1)."""
+    assert stats.seeds_for_power([0.0, 1.0, 2.0], [-1.0, 0.0, 1.0]) == 17
+    assert stats.welch_power(1.0, 1.0, 1.0, 17) == pytest.approx(0.807, abs=0.005)
+    assert stats.seeds_for_power([1.0, 2.0], [1.0, 2.0]) is None  # no difference to detect
+
+
+def test_the_verdict_never_calls_a_missed_difference_equality():
+    c = stats.correct([stats.welch([10, 11, 12], [1, 2, 3], "big", "T", "A", "B"),
+                       stats.welch([1.0, 2.0, 3.0], [1.5, 2.5, 2.0], "small", "T", "A", "B")])
+    assert c[0].p_holm == pytest.approx(2 * c[0].p) and c[0].family == 2
+    assert c[0].verdict().startswith("A > B (Holm-adjusted p =")
+    assert c[1].verdict().startswith("not detected at 3 seeds") and "level" not in c[1].verdict()
+    assert "95% CI" in c[1].sentence() and "t(" in c[1].sentence()
+
+
+def test_the_paper_claims_are_one_family_with_holm():
+    values = {("TD3 PopSAN", "HalfCheetah-v5"): [(s, v, "") for s, v in zip((0, 10, 20), (5000, 5500, 6000))],
+              ("TD3 RateSAN (T=5)", "HalfCheetah-v5"): [(s, v, "") for s, v in zip((0, 10, 20), (3000, 3500, 4000))],
+              ("TD3 deep actor", "HalfCheetah-v5"): [(s, v, "") for s, v in zip((0, 10, 20), (5200, 6000, 6500))]}
+    tests = claim_comparisons(values)
+    assert [(t.a, t.b) for t in tests] == [("TD3 PopSAN", "TD3 RateSAN (T=5)"), ("TD3 PopSAN", "TD3 deep actor")]
+    assert all(t.family == 2 for t in tests) and tests[0].p_holm == pytest.approx(min(1, 2 * tests[0].p))
+
+
+def test_iqm_and_probability_of_improvement_by_hand():
+    pytest.importorskip("rliable")
+    x = np.arange(1.0, 9.0).reshape(4, 2)  # 8 scores: the IQM is the mean of the middle four, 4.5
+    y = x - 100.0  # always below
+    out = stats.aggregate_across_tasks({"x": x, "y": y}, reps=200)
+    assert out["iqm"]["x"][0] == pytest.approx(4.5) and out["iqm"]["y"][0] == pytest.approx(-95.5)
+    lo, hi = out["iqm"]["x"][1:]
+    assert lo <= 4.5 <= hi
+    assert out["probability_of_improvement"][("x", "y")][0] == pytest.approx(1.0)
+    assert out["probability_of_improvement"][("y", "x")][0] == pytest.approx(0.0)
+
+
+def test_without_rliable_the_across_task_statistics_say_what_to_install(monkeypatch):
+    import builtins
+
+    real = builtins.__import__
+
+    def no_rliable(name, *args, **kwargs):
+        if name.startswith("rliable"):
+            raise ImportError(name)
+        return real(name, *args, **kwargs)
+    monkeypatch.setattr(builtins, "__import__", no_rliable)
+    assert "popsan_lite[stats]" in stats.aggregate_across_tasks({"x": np.ones((2, 2))})["missing"]
