@@ -163,11 +163,15 @@ def _evaluate(p, argv):
     p.add_argument("run_dir")
     add_episodes_option(p, 10)
     p.add_argument("--seed", type=int, default=None, help="evaluation seed (default: the run's seed)")
+    p.add_argument("--held-out", action="store_true",
+                   help="evaluate on episodes whose seeds no evaluation during training and no selection used "
+                        "(Table 1's column (c)), and keep the result in the run folder (heldout.json)")
     add_policy_option(p)
 
     def run(args):
         from .commands import evaluate_run
-        return evaluate_run(args.run_dir, at_least_one(args.episodes, "--episodes"), args.seed, args.policy)
+        return evaluate_run(args.run_dir, at_least_one(args.episodes, "--episodes"), args.seed, args.policy,
+                            held_out=args.held_out)
     return run
 
 

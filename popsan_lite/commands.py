@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from .neuromorphic import backends, energy, loihi, nir
-from .rl.artifacts import CHECKPOINT, conversion_result, loihi_result
+from .rl.artifacts import CHECKPOINT, conversion_result, heldout_result, loihi_result
 from .rl.config import UsageError
 from .rl.evaluation import evaluation_seeds, held_out_seeds
 from .rl.policy import load_run
@@ -26,13 +26,23 @@ from .snn.networks import MLPActor
 from .study import bench, conversion
 
 
-def evaluate_run(run_dir, episodes: int = 10, seed: int | None = None, policy: str = "best") -> dict:
-    """Mean and std return of a run's deterministic policy over ``episodes`` evaluation episodes."""
+def evaluate_run(run_dir, episodes: int = 10, seed: int | None = None, policy: str = "best",
+                 held_out: bool = False) -> dict:
+    """Mean and std return of a run's deterministic policy over ``episodes`` evaluation episodes, or,
+    with ``held_out``, over episodes whose seeds no evaluation during training and no selection used
+    (``rl/evaluation.held_out_seeds``: Table 1's column (c)); that result is kept in the run folder."""
     pol = load_run(run_dir, policy)
-    returns = pol.evaluate(episodes, seed)
-    return {"run": str(run_dir), "env": pol.cfg.env, "algo": pol.cfg.algo, "actor": pol.cfg.actor,
-            "episodes": episodes, "mean_return": float(returns.mean()), "std_return": float(returns.std()),
-            **pol.describe()}
+    if held_out and seed is not None:
+        raise UsageError("--held-out chooses the episodes itself (seeds never used in training); leave --seed out")
+    seeds = held_out_seeds(pol.cfg.seed, episodes) if held_out else None
+    returns = pol.evaluate(episodes, seed, seeds=seeds)
+    result = {"run": str(run_dir), "env": pol.cfg.env, "algo": pol.cfg.algo, "actor": pol.cfg.actor,
+              "episodes": episodes, "seeds": "held-out" if held_out else "evaluation",
+              "mean_return": float(returns.mean()), "std_return": float(returns.std()),
+              "returns": [round(float(r), 2) for r in returns], **pol.describe()}
+    if held_out:
+        keep(Path(run_dir) / heldout_result(policy), result)
+    return result
 
 
 def deployed_popsan(pol, command: str, encoder: str):
@@ -57,6 +67,9 @@ def loihi_report(run_dir, episodes: int = 10, options: loihi.LoihiOptions | None
     torch.manual_seed(cfg.seed)
     float_returns = pol.evaluate(episodes, act=pol.act_fn(net, post))
     loihi_returns = pol.evaluate(episodes, act=pol.act_fn(sim, post))
+    held = held_out_seeds(cfg.seed, episodes)  # Table 1's column (c): episodes no selection saw
+    held_float = pol.evaluate(episodes, seeds=held, act=pol.act_fn(net, post))
+    held_loihi = pol.evaluate(episodes, seeds=held, act=pol.act_fn(sim, post))
     env = pol.make_env()
     obs, _ = env.reset(seed=0)
     speed = sim.inferences_per_second(pol.observe(obs)[0].numpy(), seconds=1.0)
@@ -66,6 +79,8 @@ def loihi_report(run_dir, episodes: int = 10, options: loihi.LoihiOptions | None
               "options": vars(sim.opt), "encoder": encoder, "trained_encoding": trained_encoding,
               "float": {"mean_return": float(float_returns.mean()), "std_return": float(float_returns.std())},
               "loihi": {"mean_return": float(loihi_returns.mean()), "std_return": float(loihi_returns.std())},
+              "held_out": {"float": {"mean_return": float(held_float.mean()), "std_return": float(held_float.std())},
+                           "loihi": {"mean_return": float(held_loihi.mean()), "std_return": float(held_loihi.std())}},
               "timesteps": net.timesteps, "reset": net.snn.options["reset"],
               "layer_scales": [round(layer.scale, 2) for layer in sim.layers],
               "overflows": {"current_wraps": c.current_wraps, "voltage_saturations": c.voltage_saturations},

@@ -280,3 +280,30 @@ def test_report_out_must_be_a_writable_folder(tmp_path):
         write_report(tmp_path, tmp_path / "file")
     with pytest.raises(UsageError, match="is not a folder; give report the folder"):
         write_report(tmp_path / "missing", tmp_path / "out")
+
+
+def test_column_c_is_each_seeds_best_policy_on_held_out_episodes(tmp_path):
+    """Training rows read heldout.json, Loihi rows their held-out chip return, DNN-SNN rows the
+    conversion's held-out return; a stale heldout.json is left out and named."""
+    a = write_run(tmp_path, "a", "td3", "popsan", "Hopper-v5", 0, [(10, 100.0), (20, 900.0)])
+    b = write_run(tmp_path, "b", "td3", "popsan", "Hopper-v5", 10, [(10, 300.0), (20, 200.0)])
+    m = write_run(tmp_path, "m", "td3", "popmlp", "Hopper-v5", 0, [(10, 50.0)])
+    (a / "heldout.json").write_text(json.dumps({**made_from(a), "episodes": 10, "mean_return": 700.0}))
+    (b / "heldout.json").write_text(json.dumps({**made_from(b), "episodes": 10, "mean_return": 100.0}))
+    (a / "loihi.json").write_text(json.dumps({**made_from(a), "timesteps": 5, "reset": "hard", "options": {},
+                                              "loihi": {"mean_return": 880.0},
+                                              "held_out": {"loihi": {"mean_return": 650.0}}}))
+    (m / "conversion_T5_hard.json").write_text(json.dumps({**made_from(m), "timesteps": 5, "reset": "hard",
+                                                           "mean_return": 40.0, "held_out_mean_return": 25.0}))
+    rows = {r["method"]: r for r in table(find_runs(tmp_path))[1]}
+    assert rows["TD3 PopSAN"]["Hopper-v5 held-out (c)"] == "400.0 (σ 300.0, 2 seeds)"  # (700 + 100) / 2
+    assert rows["TD3 PopSAN"]["Hopper-v5 mean of best"] == "600.0 (σ 300.0)"  # (b) keeps the selection: 900, 300
+    assert rows["TD3 PopSAN (5, H, Loihi)"]["Hopper-v5 held-out (c)"] == "650.0 (σ 0.0, 1 seeds)"
+    assert rows["TD3 DNN-SNN (5, H, GPU)"]["Hopper-v5 held-out (c)"] == "25.0 (σ 0.0, 1 seeds)"
+    (b / "best_policy.pt").write_bytes(b"trained further")  # b's heldout.json (and nothing else of b's) is stale
+    skipped = []
+    runs = find_runs(tmp_path, skipped)
+    assert [Path(p).name for p, _ in skipped] == ["heldout.json"] and "stale" in skipped[0][1]
+    assert {r["method"]: r for r in table(runs)[1]}["TD3 PopSAN"]["Hopper-v5 held-out (c)"] == "700.0 (σ 0.0, 1 seeds)"
+    assert "(c) *held-out*" in (lambda: (write_report(tmp_path, tmp_path / "rep"),
+                                         (tmp_path / "rep" / "table1.md").read_text())[1])()

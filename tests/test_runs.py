@@ -481,3 +481,23 @@ def test_every_field_has_one_kind_and_only_method_fields_label_a_variant():
     assert run_identity(make_config("td3", "popsan", threads=4, steps=10**6)) == run_identity(make_config("td3", "popsan"))
     assert run_identity(make_config("td3", "popsan", seed=1)) != run_identity(make_config("td3", "popsan"))
     assert "algo" in fields_of("method") and "seed" in fields_of("schedule")
+
+
+def test_evaluate_held_out_uses_unseen_episodes_and_keeps_its_result(tmp_path, capsys):
+    import shutil
+
+    from popsan_lite.course.paths import CHECKPOINTS
+    from popsan_lite.rl.artifacts import file_sha256, policy_path
+    from popsan_lite.rl.evaluation import evaluation_seeds, held_out_seeds
+
+    assert not set(held_out_seeds(0, 50)) & set(evaluation_seeds(0, 50))
+    shutil.copytree(CHECKPOINTS / "ip_td3_popsan", tmp_path / "r")
+    assert main(["evaluate", str(tmp_path / "r"), "--held-out", "--episodes", "2"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    kept = json.loads((tmp_path / "r" / "heldout.json").read_text())
+    assert printed["seeds"] == "held-out" and kept["mean_return"] == printed["mean_return"]
+    assert kept["policy_sha256"] == file_sha256(policy_path(tmp_path / "r", "best"))  # the shipped run keeps policy.pt
+    assert main(["evaluate", str(tmp_path / "r"), "--episodes", "2"]) == 0
+    assert json.loads(capsys.readouterr().out)["seeds"] == "evaluation"  # the plain command is unchanged
+    assert "--held-out chooses the episodes itself" in one_sentence(
+        capsys, 2, ["evaluate", str(tmp_path / "r"), "--held-out", "--seed", "3"])

@@ -237,3 +237,19 @@ def test_a_post_step_whose_policy_changed_is_made_again(tmp_path):
     (folder / "progress.csv").write_text("step,mean_return,std_return,episodes,wall_seconds\n100,1.0,0.0,1,1.0\n")
     cmds = sweep.task_commands(tmp_path, task, 1)  # training to do: every post-step runs after it
     assert [c[3] for c in cmds] == ["train", "convert"]
+
+
+def test_a_post_table_adds_the_held_out_evaluation_to_every_row(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text('[post]\nheldout = { episodes = 3 }\n[[row]]\nname = "a"\nactor = "mlp"\n'
+                    '[[row]]\nname = "b"\nactor = "popsan"\nheldout = { episodes = 5 }\n')
+    tasks = sweep.expand(sweep.load_spec(spec))
+    assert [t.heldout for t in tasks] == [3, 5]
+    (result, args, eps), = sweep.post_steps(tasks[0])
+    assert (result, args, eps) == ("heldout.json", ["evaluate", "--held-out", "--episodes", "3"], 3)
+    spec.write_text('[post]\nheldout = { episodes = 3 }\nloihi = { episodes = 1 }\n[[row]]\nname = "a"\n')
+    with pytest.raises(UsageError, match=r"\[post\] .* takes heldout only"):
+        sweep.load_spec(spec)
+    spec.write_text('[posts]\nheldout = { episodes = 3 }\n[[row]]\nname = "a"\n')
+    with pytest.raises(UsageError, match=r"unknown table\(s\) \['posts'\]"):
+        sweep.load_spec(spec)

@@ -36,6 +36,11 @@ def loihi_result(policy: str = "best") -> str:
     return result_name("loihi", policy)
 
 
+def heldout_result(policy: str = "best") -> str:
+    """``evaluate --held-out``: the policy on episodes no training evaluation or selection used."""
+    return result_name("heldout", policy)
+
+
 def file_sha256(path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:

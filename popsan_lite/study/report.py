@@ -8,8 +8,12 @@ by (algorithm, variant, task) with seeds pooled, and writes
 
   (a) ``max of mean``: the maximum over evaluation steps of the across-seed mean curve, with the
       std across seeds at that step (the reading of the caption this package used first);
-  (b) ``mean of best``: the mean over seeds of each seed's best evaluation, with its std (what
-      the authors' deployment script computes: it picks each model's best epoch).
+  (b) ``mean of best``: the mean over seeds of each seed's best evaluation during training, with
+      its std (it keeps the max-over-evaluations selection: optimistic);
+  (c) ``held-out``: each seed's best policy re-evaluated on episodes that no evaluation during
+      training and no selection used (``evaluate --held-out``; the held-out returns of ``loihi``
+      and ``convert``): what the authors' deployment script reports (it re-runs each model's best
+      checkpoint on fresh episodes, mean and std over models).
 
   Both are taken only over the evaluation steps that every seed of the group has reached, so
   seeds still training do not bias a cell, and the table prints how many seeds each cell
@@ -41,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..rl.artifacts import CONFIG, CONVERSION_GLOB, LOIHI_GLOB, PROGRESS, stale_reason
+from ..rl.artifacts import CONFIG, CONVERSION_GLOB, LOIHI_GLOB, PROGRESS, heldout_result, stale_reason
 from ..rl.config import NOT_A_VARIANT, TrainConfig, UsageError, make_config
 from ..rl.runs import atomic_write_bytes, read_progress, writable_dir
 
@@ -106,6 +110,18 @@ def read_run(folder: Path) -> dict:
     return {"dir": folder, "cfg": cfg, "rows": rows, "commit": raw.get("commit") or "", "command": raw.get("command") or ""}
 
 
+def attach_held_out(runs: list, skipped: list | None = None) -> None:
+    """Each run's column-(c) return: its best policy on held-out episodes (``heldout.json``), if current."""
+    for r in runs:
+        path = r["dir"] / heldout_result()
+        if path.exists():
+            try:
+                r["held_out"] = read_result(path)["mean_return"]
+            except (ValueError, KeyError, TypeError) as exc:
+                if skipped is not None:
+                    skipped.append((path, str(exc)))
+
+
 def find_runs(root, skipped: list | None = None) -> list[dict]:
     """Every readable run folder under ``root`` (a folder with ``config.json`` and ``progress.csv``).
     Folders that cannot be used are appended to ``skipped`` as (path, reason)."""
@@ -118,6 +134,7 @@ def find_runs(root, skipped: list | None = None) -> list[dict]:
         except ValueError as exc:
             if skipped is not None:
                 skipped.append((cfg_path.parent, str(exc)))
+    attach_held_out(runs, skipped)
     return runs
 
 
@@ -162,6 +179,7 @@ def aggregate(runs) -> dict:
                     "seeds": sorted(r["cfg"].seed for r in members), "dirs": [r["dir"] for r in members],
                     **statistics(curves)}
         out[key]["per_seed"] = [(r["cfg"].seed, b, r["dir"]) for r, b in zip(members, out[key].pop("best"))]
+        out[key]["held_out"] = [(r["cfg"].seed, r["held_out"], r["dir"]) for r in members if r.get("held_out") is not None]
     return out
 
 
@@ -197,16 +215,17 @@ def deployed_results(runs, skipped: list | None = None) -> dict:
             final = res.get("policy", "best") == "final"
             if path.name.startswith("conversion"):
                 core = f"{res['timesteps']}, {res['reset'][0].upper()}, GPU"
-                name, value = "DNN-SNN", res["mean_return"]
+                name, value, held = "DNN-SNN", res["mean_return"], res.get("held_out_mean_return")
             else:
                 if res.get("options", {}) and not all(res["options"].values()):
                     continue  # a partial chip model (some effect switched off) is not Table 1's row
                 core = f"{res.get('timesteps', cfg.timesteps)}, {res.get('reset', 'hard')[0].upper()}, Loihi"
                 name, value = "PopSAN", res["loihi"]["mean_return"]
+                held = res.get("held_out", {}).get("loihi", {}).get("mean_return")
             tags = extras + (["final policy"] if final else [])
             label = f"{name} ({core}{'; ' + ', '.join(tags) if tags else ''})"
             paper = f"{name} ({core})" if cfg.algo == "td3" and not tags else None
-            out[(cfg.algo, label, paper, cfg.env)].append((cfg.seed, value, r["dir"]))
+            out[(cfg.algo, label, paper, cfg.env)].append((cfg.seed, value, r["dir"], held))
     return out
 
 
@@ -215,6 +234,7 @@ def _paper_row(algo: str, label: str) -> str | None:
 
 
 STATS = [("max of mean", "max_of_mean"), ("mean of best", "mean_of_best")]
+HELD_OUT = "held-out (c)"
 
 
 def table(runs, agg: dict | None = None, deployed: dict | None = None) -> tuple[list[str], list[dict]]:
@@ -225,28 +245,33 @@ def table(runs, agg: dict | None = None, deployed: dict | None = None) -> tuple[
     deployed = deployed_results(runs) if deployed is None else deployed
     envs = sorted({k[2] for k in agg} | {k[3] for k in deployed})
     rows = defaultdict(dict)
+    def held_cell(values):
+        vals = [v for v in values if v is not None]
+        return (float(np.mean(vals)), float(np.std(vals)), len(vals)) if vals else None
     for (algo, label, env), g in agg.items():
         rows[(f"{algo.upper()} {label}", _paper_row(algo, label))][env] = (
             (g["max_of_mean"], g["max_of_mean_std"], g["max_of_mean_seeds"]),
-            (g["mean_of_best"], g["mean_of_best_std"], g["mean_of_best_seeds"]))
+            (g["mean_of_best"], g["mean_of_best_std"], g["mean_of_best_seeds"]),
+            held_cell([v for _, v, _ in g.get("held_out", [])]))
     for (algo, label, paper, env), per_seed in deployed.items():
-        vals = [v for _, v, _ in per_seed]
+        vals = [p[1] for p in per_seed]
         cell = (float(np.mean(vals)), float(np.std(vals)), len(vals))
-        rows[(f"{algo.upper()} {label}", paper)][env] = (cell, cell)
+        rows[(f"{algo.upper()} {label}", paper)][env] = (cell, cell, held_cell([p[3] for p in per_seed]))
     columns = ["method"]
     for env in envs:
-        columns += [f"{env} {name}" for name, _ in STATS] + [f"{env} seeds", f"{env} paper (-v3)"]
+        columns += [f"{env} {name}" for name, _ in STATS] + [f"{env} {HELD_OUT}", f"{env} seeds", f"{env} paper (-v3)"]
     out = []
     for (method, paper_key), cells in sorted(rows.items()):
         row = {"method": method}
         for env in envs:
             if env in cells:
-                (a, b) = cells[env]
+                (a, b, c) = cells[env]
                 row[f"{env} max of mean"] = f"{a[0]:.1f} (σ {a[1]:.1f})"
                 row[f"{env} mean of best"] = f"{b[0]:.1f} (σ {b[1]:.1f})"
+                row[f"{env} {HELD_OUT}"] = f"{c[0]:.1f} (σ {c[1]:.1f}, {c[2]} seeds)" if c else ""
                 row[f"{env} seeds"] = str(a[2]) if a[2] == b[2] else f"{a[2]} / {b[2]}"
             else:
-                row.update({f"{env} {name}": "" for name, _ in STATS}, **{f"{env} seeds": ""})
+                row.update({f"{env} {name}": "" for name, _ in STATS}, **{f"{env} seeds": "", f"{env} {HELD_OUT}": ""})
             paper = PAPER_TABLE1.get(paper_key, {}).get(env.split("-")[0]) if paper_key else None
             row[f"{env} paper (-v3)"] = f"{paper[0]} (σ {paper[1]})" if paper else ""
         out.append(row)
@@ -254,11 +279,16 @@ def table(runs, agg: dict | None = None, deployed: dict | None = None) -> tuple[
 
 
 NOTE = ("\n\n(a) *max of mean*: the maximum over evaluation steps of the across-seed average return, with the std "
-        "across seeds at that step. (b) *mean of best*: the mean over seeds of each seed's best evaluation (what the "
-        "authors' deployment script computes), with its std. Both are taken over the evaluation steps that every seed "
-        "of the group has reached; *seeds* is the number of seeds a cell averages. DNN-SNN and Loihi rows: each seed's "
-        "best policy converted or deployed once, so (a) = (b). gymnasium -v5 tasks here; the paper's numbers are "
-        "gym -v3.\n")
+        "across seeds at that step (the caption's \"max average rewards over 10 models\"). (b) *mean of best*: the mean "
+        "over seeds of each seed's best evaluation during training, with its std; it keeps the selection of the best "
+        "of many evaluations, so it is optimistic. Both are taken over the evaluation steps that every seed of the "
+        "group has reached; *seeds* is the number of seeds a cell averages. (c) *held-out*: each seed's best policy "
+        "re-evaluated on episodes that no evaluation during training and no selection used (the float network, the "
+        "simulated chip and the converted network alike; a conversion's factor chosen on the evaluation episodes), "
+        "mean and std over seeds: what the authors' deployment script (loihi_realization/test_loihi.py) reports, "
+        "which re-runs each model's best saved checkpoint on fresh episodes. DNN-SNN and Loihi rows: each seed's best "
+        "policy converted or deployed once on the evaluation episodes, so (a) = (b). gymnasium -v5 tasks here; the "
+        "paper's numbers are gym -v3.\n")
 
 
 # The paper's claims about Table 1 / Fig. 4, as (claim, method a, method b): the family that the
@@ -330,7 +360,7 @@ def per_seed_rows(agg: dict, deployed: dict, root) -> list[list]:
     deployed return, and the run folder it comes from; for significance tests across seeds.
     ``agg`` and ``deployed``: what ``aggregate`` and ``deployed_results`` return."""
     rows = [[method, env, seed, f"{v:.1f}", Path(d).relative_to(root).as_posix()]
-            for (method, env), per_seed in seed_values(agg, deployed).items() for seed, v, d in per_seed]
+            for (method, env), per_seed in seed_values(agg, deployed).items() for seed, v, d, *_ in per_seed]
     return sorted(rows, key=lambda r: (r[0], r[1], r[2]))
 
 

@@ -9,6 +9,8 @@ A spec (TOML, read with the standard library's ``tomllib``; the shipped ones are
   more axis of that row (``timesteps = [5, 15, 25]``); and post-steps per row:
   ``convert = {timesteps = [5], reset = ["hard", "soft"], episodes = 10}`` and
   ``loihi = {episodes = 10}``;
+* ``[post]``: post-steps for every row; ``heldout = {episodes = 10}`` re-evaluates each run's best
+  policy on held-out episodes (``evaluate --held-out``: Table 1's column (c));
 * ``[report]``: ``report`` runs over the sweep folder at the end (``smooth = 3``).
 
 Every grid point is one run folder whose name is made from the point itself
@@ -58,6 +60,7 @@ from ..rl.artifacts import (
     SWEEP_REPORT,
     SWEEP_SPEC,
     conversion_result,
+    heldout_result,
     loihi_result,
     stale_reason,
 )
@@ -77,13 +80,15 @@ STEPS_PER_SECOND = {("off", "popsan"): 125.0, ("off", "mlp"): 250.0, ("off", "ra
 PROBABILISTIC_SLOWDOWN = 1.6  # probabilistic encoding acts through torch, not the NumPy path
 SAC_SLOWDOWN = 1.4
 # seconds per post-step on this machine: a conversion grid search evaluates 12 x episodes
-# episodes of 1000 steps at about 2,500 inferences per second; Loihi two passes at about 400.
-POST_SECONDS_PER_EPISODE = {"convert": 12 * 1000 / 2500, "loihi": 1000 / 2500 + 1000 / 400}
+# episodes of 1000 steps at about 2,500 inferences per second; Loihi two passes (float at about
+# 2,500, the chip at about 400) on the evaluation and again on the held-out episodes.
+POST_SECONDS_PER_EPISODE = {"convert": 13 * 1000 / 2500, "loihi": 2 * (1000 / 2500 + 1000 / 400),
+                            "heldout": 1000 / 2500}
 
 
 BACKENDS = ("local", "ray", "slurm")
 # The post-steps a row may ask for, their options, and which runs they apply to.
-POST_OPTIONS = {"convert": {"timesteps", "reset", "episodes"}, "loihi": {"episodes"}}
+POST_OPTIONS = {"convert": {"timesteps", "reset", "episodes"}, "loihi": {"episodes"}, "heldout": {"episodes"}}
 
 
 @dataclasses.dataclass
@@ -126,6 +131,7 @@ class Task:
     options: dict
     convert: list  # [(timesteps, reset, episodes)]
     loihi: int | None  # episodes, or None
+    heldout: int | None = None  # episodes of `evaluate --held-out` (Table 1's column (c)), or None
 
     def config(self) -> TrainConfig:
         opts = dict(self.options)
@@ -170,6 +176,13 @@ def load_spec(name_or_path) -> dict:
         raise UsageError(f"{path} is not valid TOML ({exc}); see popsan_lite/study/specs/ for examples") from None
     spec.setdefault("sweep", {}).setdefault("name", path.stem)
     spec["sweep"]["path"] = str(path)
+    unknown = set(spec) - {"sweep", "shared", "grid", "row", "post", "report"}
+    if unknown:
+        raise UsageError(f"{path} has unknown table(s) {sorted(unknown)}; a spec has [sweep], [shared], [grid], "
+                         "[[row]], [post] and [report]")
+    if set(spec.get("post", {})) - {"heldout"}:
+        raise UsageError(f"[post] in {path} takes heldout only (e.g. heldout = {{ episodes = 10 }}), got "
+                         f"{sorted(spec['post'])}")
     if not spec.get("row"):
         raise UsageError(f"{path} has no [[row]]: a sweep needs at least one named row of runs")
     return spec
@@ -195,7 +208,8 @@ def expand(spec: dict) -> list[Task]:
         row_name = row.pop("name")
         conv = row.pop("convert", None)
         loihi = row.pop("loihi", None)
-        check_post_steps(row_name, conv, loihi)
+        heldout = row.pop("heldout", spec.get("post", {}).get("heldout"))  # a row's own, or [post]'s for every row
+        check_post_steps(row_name, conv, loihi, heldout)
         axes = {**{k: v for k, v in grid.items()}, **{k: v for k, v in row.items() if isinstance(v, list) and k != "hidden"}}
         fixed = {**shared, **{k: v for k, v in row.items() if not (isinstance(v, list) and k != "hidden")}}
         for k in list(axes) + list(fixed):
@@ -221,7 +235,8 @@ def expand(spec: dict) -> list[Task]:
                 for T in conv.get("timesteps", [5]):
                     for reset in conv.get("reset", ["hard"]):
                         converts.append((int(T), reset, int(conv.get("episodes", 10))))
-            task = Task(name, row_name, options, converts, int(loihi.get("episodes", 10)) if loihi else None)
+            task = Task(name, row_name, options, converts, int(loihi.get("episodes", 10)) if loihi else None,
+                        int(heldout.get("episodes", 10)) if heldout else None)
             cfg = task.config()  # validates every option now, with its one-sentence error
             if converts and (cfg.actor != "popmlp" or cfg.algo not in ("td3", "ddpg")):
                 raise UsageError(f"row {row_name!r} asks for convert, which needs a td3 or ddpg run with --actor popmlp "
@@ -235,9 +250,9 @@ def expand(spec: dict) -> list[Task]:
     return tasks
 
 
-def check_post_steps(row_name: str, conv, loihi) -> None:
+def check_post_steps(row_name: str, conv, loihi, heldout=None) -> None:
     """The post-step tables of a row: known options with values of the right kind."""
-    for step, table in (("convert", conv), ("loihi", loihi)):
+    for step, table in (("convert", conv), ("loihi", loihi), ("heldout", heldout)):
         if table is None:
             continue
         if not isinstance(table, dict):
@@ -272,7 +287,9 @@ def post_steps(task: Task) -> list[tuple[str, list[str], int]]:
     """(result file, command after ``python -m popsan_lite``, episodes) of every post-step."""
     out = [(conversion_result(T, reset), ["convert", "--timesteps", str(T), "--reset", reset, "--episodes", str(eps)], eps)
            for T, reset, eps in task.convert]
-    return out + ([(loihi_result(), ["loihi", "--episodes", str(task.loihi)], task.loihi)] if task.loihi else [])
+    out += [(loihi_result(), ["loihi", "--episodes", str(task.loihi)], task.loihi)] if task.loihi else []
+    return out + ([(heldout_result(), ["evaluate", "--held-out", "--episodes", str(task.heldout)], task.heldout)]
+                  if task.heldout else [])
 
 
 def post_is_current(folder: Path, result_file: str, episodes: int) -> bool:
@@ -305,6 +322,7 @@ def estimate_seconds(task: Task) -> float:
         rate /= SAC_SLOWDOWN
     post = sum(POST_SECONDS_PER_EPISODE["convert"] * eps for _, _, eps in task.convert)
     post += POST_SECONDS_PER_EPISODE["loihi"] * task.loihi if task.loihi else 0.0
+    post += POST_SECONDS_PER_EPISODE["heldout"] * task.heldout if task.heldout else 0.0
     return cfg.steps / rate + post
 
 
