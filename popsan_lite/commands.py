@@ -182,7 +182,7 @@ def backend_comparison(name: str, net, seed: int, spikes: np.ndarray, inferences
     opcount = energy.loihi_energy_uj(ref.counts)
     return {"inferences": int(x.shape[1]), "of_inferences": n, **{k: v for k, v in got.notes.items() if k != "note"},
             "spike_agreement_per_layer": [round(v, 6) for v in same],
-            "action_agreement": float(np.abs(got.actions - ref.actions).max()),
+            "action_max_difference": float(np.abs(got.actions - ref.actions).max()),
             **got.counts,
             "op_count_model_uJ_same_inferences": {k: round(v, 4) for k, v in opcount.items()},
             "op_count_synaptic_ops_per_inference": round(ref.counts["synaptic_ops"], 1),
