@@ -27,7 +27,11 @@ def test_ratesan_input_coding_hand_case():
     x = spikes["input"][:, 0]
     assert x[:, 0].tolist() == [1.0] * 25 and x[:, 1].sum() == 0 and x[:, 2].sum() == 0  # p = 1 and p = 0 exactly
     assert 0 < x[:, 3].sum() < 25  # p = 0.5
-    fr = spikes["layer2"].mean(0)[0]
+    fr = spikes["layer2"].mean(0)[0]  # one output neuron per action: action = limit * (2 rate - 1)
+    assert torch.allclose(a[0], 2 * fr - 1)
+    pairs = RateSAN(4, 2, hidden=(16,), timesteps=25, rate_output="pairs")
+    a, spikes = pairs(s, return_spikes=True)
+    fr = spikes["layer2"].mean(0)[0]  # the pairs option: the difference of each pair's rates
     assert torch.allclose(a[0], torch.stack([fr[0] - fr[1], fr[2] - fr[3]]))
 
 
@@ -52,7 +56,7 @@ def test_ratesan_trains_as_an_actor(tmp_path):
     from popsan_lite.rl.train import train
     cfg = make_config("td3", "ratesan", "Pendulum-v1", steps=300, start_steps=100, update_after=100,
                       eval_every=300, eval_episodes=1, hidden=(32, 32), timesteps=15)
-    assert cfg.actor_lr == 1e-4  # the spiking actors' learning rate
+    assert cfg.actor_lr == 1e-5  # Tang et al. 2020's train_sddpg.py
     assert train(cfg, tmp_path / "run", progress=False)["steps"] == 300
 
 
@@ -307,3 +311,25 @@ def test_column_c_is_each_seeds_best_policy_on_held_out_episodes(tmp_path):
     assert {r["method"]: r for r in table(runs)[1]}["TD3 PopSAN"]["Hopper-v5 held-out (c)"] == "700.0 (σ 0.0, 1 seeds)"
     assert "(c) *held-out*" in (lambda: (write_report(tmp_path, tmp_path / "rep"),
                                          (tmp_path / "rep" / "table1.md").read_text())[1])()
+
+
+def test_ratesan_reads_each_action_from_one_neuron_as_tang_et_al_do():
+    """Tang et al. 2020's code: one output neuron per action, its rate in [0, 1] (mapped onto the action
+    range); two Bernoulli input neurons per signed observation; the actor trained at 1e-5."""
+    torch.manual_seed(0)
+    net = RateSAN(3, 2, hidden=(16, 16), timesteps=5, act_limit=2.0)
+    assert net.snn.layers[-1].fc.out_features == 2 and net.snn.layers[0].fc.in_features == 6
+    with torch.no_grad():
+        net.snn.layers[-1].fc.bias.fill_(10.0)  # every output neuron fires at every step: rate 1
+        assert torch.equal(net(torch.zeros(4, 3)), torch.full((4, 2), 2.0))  # limit * (2 * 1 - 1)
+        net.snn.layers[-1].fc.bias.fill_(-10.0)
+        net.snn.layers[-1].fc.weight.zero_()  # silent: rate 0
+        assert torch.equal(net(torch.zeros(4, 3)), torch.full((4, 2), -2.0))
+    pairs = RateSAN(3, 2, hidden=(16, 16), rate_output="pairs")
+    assert pairs.snn.layers[-1].fc.out_features == 4
+    cfg = make_config("td3", "ratesan", "Hopper-v5")
+    assert (cfg.rate_output, cfg.actor_lr) == ("single", 1e-5)
+    assert make_config("ppo", "ratesan").actor_lr == 5e-6  # PPO keeps the spiking actors' rate
+    from popsan_lite.rl.config import TrainConfig
+    old = {k: v for k, v in cfg.to_dict().items() if k != "rate_output"}  # a run folder from before the option
+    assert TrainConfig.from_dict(old).rate_output == "pairs"

@@ -26,7 +26,8 @@ def make_actor(cfg: TrainConfig, spec: EnvSpec, output: str = "tanh") -> nn.Modu
                       backward=cfg.backward, detach_reset=cfg.detach_reset)
     if cfg.actor == "ratesan":
         return RateSAN(spec.obs_dim, spec.act_dim, hidden=cfg.hidden, timesteps=cfg.timesteps, act_limit=limit,
-                       output=output, backward=cfg.backward, detach_reset=cfg.detach_reset)
+                       output=output, backward=cfg.backward, detach_reset=cfg.detach_reset,
+                       rate_output=cfg.rate_output)
     if cfg.actor == "popmlp":
         return PopMLPActor(spec.obs_dim, spec.act_dim, cfg.hidden, cfg.in_pop, cfg.out_pop, act_limit=limit,
                            output=output, learnable_encoder=not cfg.fixed_encoder)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 from ..snn.coding import ENCODINGS
 from ..snn.networks import BACKWARDS
+from ..snn.ratesan import RATE_OUTPUTS
 
 ALGOS = ("td3", "ddpg", "sac", "ppo")
 ACTORS = ("popsan", "mlp", "ratesan", "popmlp")  # popmlp: deep actor with PopSAN's architecture
@@ -118,8 +119,10 @@ class TrainConfig:
     eval_episodes: int = option("episodes per evaluation", 10, kind="schedule")
     metrics_every: int = option("write a metrics.csv row every this many gradient updates", 250, kind="execution")
     # -- learning rates ----------------------------------------------------------------------
-    actor_lr: float = option("actor learning rate (PPO: with its log-std variable)",
-                             resolve=lambda a, c, e: ({"ppo": 5e-6}.get(a, 1e-4) if c in SPIKING
+    actor_lr: float = option("actor learning rate (PPO: with its log-std variable; RateSAN: 1e-5, Tang et al. "
+                             "2020's train_sddpg.py)",
+                             resolve=lambda a, c, e: (1e-5 if c == "ratesan" and a != "ppo" else
+                                                      {"ppo": 5e-6}.get(a, 1e-4) if c in SPIKING
                                                       else {"ppo": 1e-4}.get(a, 1e-3)))
     critic_lr: float = option("critic learning rate", resolve=lambda a, c, e: 1e-4 if a == "ppo" else 1e-3)
     log_std_lr: float = option("learning rate of SAC's separate log-std network", resolve=lambda a, c, e: 1e-3,
@@ -178,6 +181,10 @@ class TrainConfig:
     encoding: str = option("how the encoder turns stimulation A into spikes (paper eq. 2 or Bernoulli)",
                            resolve=lambda a, c, e: default_encoding(a, e), used_by=lambda a, c: c == "popsan",
                            why="only PopSAN has a spiking population encoder", choices=ENCODINGS)
+    rate_output: str = option("RateSAN's output: single (one neuron per action, its rate mapped onto the action "
+                              "range, as Tang et al. 2020's code) or pairs (the difference of two neurons' rates)",
+                              resolve=lambda a, c, e: "single", used_by=lambda a, c: c == "ratesan",
+                              why="only RateSAN reads its actions from rates", choices=RATE_OUTPUTS)
     backward: str = option("manual: the fused hand-derived BPTT; autograd: the step-by-step reference",
                            resolve=lambda a, c, e: "manual", used_by=_spiking, why=NOT_SPIKING, choices=BACKWARDS)
     detach_reset: bool = option("treat the reset (1 - o) as a constant in the backward, as the supplementary's "
@@ -223,6 +230,8 @@ class TrainConfig:
             raise UsageError(f"config has unknown fields {sorted(unknown)}; was it written by a newer popsan_lite?")
         d = dict(d)
         algo, actor = d.get("algo", "td3"), d.get("actor", "popsan")
+        if actor == "ratesan" and "rate_output" not in d:
+            d["rate_output"] = "pairs"  # RateSAN runs written before the option: the difference-of-pairs output
         for name, f in FIELDS.items():
             used_by = f.metadata["used_by"]
             if used_by is not None and not used_by(algo, actor):
