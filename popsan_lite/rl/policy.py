@@ -18,12 +18,13 @@ import torch
 
 from ..snn.networks import ObsNormalizer
 from .algorithms import build_agent
+from .artifacts import POLICY_FILES
 from .config import TrainConfig, UsageError, check_seed
 from .envs import EnvSpec, make_env
 from .evaluation import act_fn, deterministic_act, evaluate
 from .runs import RunFolder
 
-POLICIES = ("best", "final")
+POLICIES = tuple(POLICY_FILES)  # "best", "final"
 
 
 @dataclass
@@ -43,10 +44,13 @@ class Policy:
         """Raw observation(s) -> the normalised float32 batch the actor takes."""
         return self.normalizer.observe(raw_obs)
 
+    def __post_init__(self):
+        self._act = deterministic_act(self.agent, self.normalizer)  # built once, not at every step
+
     @torch.no_grad()
     def act(self, raw_obs) -> np.ndarray:
         """The deterministic action (act_dim,) for one raw observation (what training evaluated)."""
-        return deterministic_act(self.agent, self.normalizer)(raw_obs)
+        return self._act(raw_obs)
 
     def act_fn(self, network=None, post=None):
         """``act(raw_obs)`` of this run through ``network``: None for the agent's own deterministic
