@@ -97,3 +97,34 @@ def test_normaliser_observe_and_disabled_passthrough():
     assert torch.equal(off.observe(np.array([5.0, -7.0])), torch.tensor([[5.0, -7.0]]))
     with pytest.raises(ValueError, match="NaN"):
         off.observe(np.array([float("nan"), 0.0]))
+
+
+def test_popmlp_bounded_output_populations_stay_in_the_unit_interval():
+    from popsan_lite.snn.networks import PopMLPActor
+
+    net = PopMLPActor(3, 2, hidden=(8, 8), out_activation="bounded")
+    with torch.no_grad():
+        net.layers[-1].bias.fill_(5.0)  # every output unit driven far above 1
+    out = net.activations(torch.randn(4, 3))[-1]
+    assert torch.equal(out, torch.ones_like(out))
+    # the decoder then reads rates of 1: a = sum_i w_i + b, exactly
+    a = net.pre_output(torch.randn(4, 3))
+    assert torch.allclose(a, (net.decoder.weight.sum(1) + net.decoder.bias).expand(4, 2))
+    with pytest.raises(ValueError, match="out_activation"):
+        PopMLPActor(3, 2, out_activation="sigmoid")
+
+
+def test_activation_statistics_on_a_hand_built_actor():
+    from popsan_lite.snn.monitor import activation_statistics
+
+    net = MLPActor(1, 1, hidden=(2, 2))
+    with torch.no_grad():
+        for layer in (net.net[0], net.net[2]):
+            layer.weight.copy_(torch.tensor([[1.0], [0.0]]) if layer.in_features == 1 else torch.eye(2))
+            layer.bias.copy_(torch.tensor([0.0, -1.0]))  # unit 2 of each layer never active
+        net.net[4].weight.copy_(torch.tensor([[2.0, 7.0]]))
+        net.net[4].bias.fill_(0.5)
+    obs = torch.tensor([[-1.0], [1.0], [2.0]])  # layer-1 unit 1: 0, 1, 2; pre-tanh: 0.5, 2.5, 4.5
+    stats = activation_statistics(net, obs)
+    assert stats == {"layer1_dead": 0.5, "layer2_dead": 0.5, "pre_tanh_min": 0.5, "pre_tanh_max": 4.5,
+                     "tanh_saturated": pytest.approx(1 / 3)}

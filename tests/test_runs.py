@@ -504,3 +504,13 @@ def test_evaluate_held_out_uses_unseen_episodes_and_keeps_its_result(tmp_path, c
     assert json.loads(capsys.readouterr().out)["seeds"] == "evaluation"  # the plain command is unchanged
     assert "--held-out chooses the episodes itself" in one_sentence(
         capsys, 2, ["evaluate", str(tmp_path / "r"), "--held-out", "--seed", "3"])
+
+
+def test_popmlp_configs_written_before_the_output_option_read_as_unbounded_relu():
+    from popsan_lite.rl.config import TrainConfig
+
+    d = TrainConfig(actor="popmlp", env="Hopper-v5").to_dict()
+    del d["popmlp_output"]
+    assert TrainConfig.from_dict(d).popmlp_output == "relu"
+    with pytest.raises(UsageError, match="popmlp-output"):
+        TrainConfig(actor="popsan", popmlp_output="bounded")

@@ -8,6 +8,7 @@ import torch
 from torch import nn
 
 from ..snn.inference import SingleObservationPath
+from ..snn.monitor import activation_statistics, spike_statistics
 from ..snn.networks import MLPActor, PopMLPActor, PopSAN
 from ..snn.ratesan import RateSAN
 from .config import SPIKING, TrainConfig
@@ -30,7 +31,8 @@ def make_actor(cfg: TrainConfig, spec: EnvSpec, output: str = "tanh") -> nn.Modu
                        rate_output=cfg.rate_output)
     if cfg.actor == "popmlp":
         return PopMLPActor(spec.obs_dim, spec.act_dim, cfg.hidden, cfg.in_pop, cfg.out_pop, act_limit=limit,
-                           output=output, learnable_encoder=not cfg.fixed_encoder)
+                           output=output, learnable_encoder=not cfg.fixed_encoder,
+                           out_activation=cfg.popmlp_output)
     return MLPActor(spec.obs_dim, spec.act_dim, cfg.hidden, act_limit=limit, output=output)
 
 
@@ -110,3 +112,11 @@ class Agent:
     def spiking_net(self) -> nn.Module | None:
         """The spiking network inside the actor (PopSAN or RateSAN), or None for a deep actor."""
         return self.actor if self.cfg.actor in SPIKING else None
+
+    def actor_statistics(self, obs: torch.Tensor) -> dict:
+        """What ``metrics.csv`` logs about the actor on a batch: the spike statistics of a spiking
+        actor, the dead units and pre-tanh range of a deep one (``snn/monitor.py``)."""
+        net = self.spiking_net()
+        if net is not None:
+            return spike_statistics(net, obs)
+        return activation_statistics(self.actor, obs)

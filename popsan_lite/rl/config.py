@@ -21,7 +21,7 @@ import re
 from dataclasses import dataclass, field
 
 from ..snn.coding import ENCODINGS
-from ..snn.networks import BACKWARDS
+from ..snn.networks import BACKWARDS, POPMLP_OUTPUTS
 from ..snn.ratesan import RATE_OUTPUTS
 
 ALGOS = ("td3", "ddpg", "sac", "ppo")
@@ -185,6 +185,10 @@ class TrainConfig:
                               "range, as Tang et al. 2020's code) or pairs (the difference of two neurons' rates)",
                               resolve=lambda a, c, e: "single", used_by=lambda a, c: c == "ratesan",
                               why="only RateSAN reads its actions from rates", choices=RATE_OUTPUTS)
+    popmlp_output: str = option("activation of the DNN's output populations: relu (unbounded) or bounded "
+                                "(min(relu(x), 1), the [0, 1] a spike rate can take)",
+                                resolve=lambda a, c, e: "relu", used_by=lambda a, c: c == "popmlp",
+                                why="only the popmlp actor has ReLU output populations", choices=POPMLP_OUTPUTS)
     backward: str = option("manual: the fused hand-derived BPTT; autograd: the step-by-step reference",
                            resolve=lambda a, c, e: "manual", used_by=_spiking, why=NOT_SPIKING, choices=BACKWARDS)
     detach_reset: bool = option("treat the reset (1 - o) as a constant in the backward, as the supplementary's "
@@ -232,6 +236,8 @@ class TrainConfig:
         algo, actor = d.get("algo", "td3"), d.get("actor", "popsan")
         if actor == "ratesan" and "rate_output" not in d:
             d["rate_output"] = "pairs"  # RateSAN runs written before the option: the difference-of-pairs output
+        if actor == "popmlp" and "popmlp_output" not in d:
+            d["popmlp_output"] = "relu"  # popmlp runs written before the option: unbounded output populations
         for name, f in FIELDS.items():
             used_by = f.metadata["used_by"]
             if used_by is not None and not used_by(algo, actor):

@@ -43,7 +43,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..snn.monitor import spike_statistics
 from .artifacts import (
     BEST_POLICY,
     CHECKPOINT,
@@ -407,9 +406,7 @@ class Run:
         wall = self.wall()
         row = {"step": self.step, "updates": self.updates}
         row.update({k: float(s) / n for k, (s, n) in sorted(self.metric_sums.items()) if n})
-        net = self.agent.spiking_net()
-        if net is not None:
-            row.update(spike_statistics(net, obs))
+        row.update(self.agent.actor_statistics(obs))
         row["steps_per_second"] = (self.step - step0) / max(wall - wall0, 1e-9)
         row["wall_seconds"] = wall
         self.folder.append_metrics(row)

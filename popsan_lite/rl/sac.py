@@ -73,6 +73,26 @@ class SquashedGaussianActor(nn.Module):
             mu, log_std = self.mu_head(h), self.log_std_head(h)
         return mu, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
+    def activations(self, s) -> list:
+        """The post-ReLU activity of every hidden layer of the mean's network (``snn/monitor.py``)."""
+        if self.separate_log_std:
+            return self.mean_net.activations(s)
+        h, acts = check_obs(s, self.obs_dim, "SAC actor"), []
+        for module in self.trunk:
+            h = module(h)
+            if isinstance(module, nn.ReLU):
+                acts.append(h)
+        return acts
+
+    @property
+    def out_activation(self) -> str:
+        """The output populations' activation of a ``popmlp`` mean network ("relu" otherwise)."""
+        return getattr(self.mean_net, "out_activation", "relu") if self.separate_log_std else "relu"
+
+    def pre_output(self, s):
+        """The mean u before ``limit * tanh`` (the deterministic action's pre-tanh value)."""
+        return self.mean_and_log_std(s)[0]
+
     def forward(self, s, deterministic: bool = False, with_logprob: bool = True, noise=None):
         """(limit * tanh(u), log pi) with u = mu (deterministic) or mu + sigma * noise, where
         ``noise`` is a standard normal draw (drawn here when None)."""

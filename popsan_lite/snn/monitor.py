@@ -54,3 +54,31 @@ def spike_statistics(net, obs: torch.Tensor) -> dict:
         out[f"layer{k}_dead"], out[f"layer{k}_saturated"] = layer["dead"], layer["saturated"]
     out["output_no_gradient"] = stats[-1]["no_gradient"]
     return out
+
+
+# Beyond 3, 1 - tanh^2 < 0.01: the critic's gradient reaches the network a hundredfold weakened or less
+TANH_SATURATED = 3.0
+
+
+@torch.no_grad()
+def activation_statistics(actor, obs: torch.Tensor) -> dict:
+    """How a deep actor (``MLPActor`` or ``PopMLPActor``) behaves on normalised observations.
+
+    Per ReLU layer, ``layer{k}_dead``: the fraction of units that are zero on every sample (for a
+    ``PopMLPActor`` the last layer is the output populations, and with bounded outputs
+    ``layer{k}_saturated`` is the fraction at the bound 1 on every sample). Of the pre-tanh output
+    a: ``pre_tanh_min`` and ``pre_tanh_max`` (its range over the batch and the action dimensions)
+    and ``tanh_saturated``, the fraction of entries with |a| > 3. A collapse to a constant
+    saturated action shows as ``tanh_saturated`` near 1 with the range far from zero (issue: a
+    ``popmlp`` Hopper run had pre-tanh outputs 7.6-28 on every buffer state at 5k steps).
+    """
+    acts = actor.activations(obs)
+    out = {}
+    for k, h in enumerate(acts, start=1):
+        out[f"layer{k}_dead"] = float((h <= 0).all(0).float().mean())
+    if getattr(actor, "out_activation", "relu") == "bounded":
+        out[f"layer{len(acts)}_saturated"] = float((acts[-1] >= 1).all(0).float().mean())
+    a = actor.pre_output(obs)
+    out["pre_tanh_min"], out["pre_tanh_max"] = float(a.min()), float(a.max())
+    out["tanh_saturated"] = float((a.abs() > TANH_SATURATED).float().mean())
+    return out

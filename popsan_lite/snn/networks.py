@@ -160,9 +160,25 @@ class MLPActor(nn.Module):
         self.obs_dim, self.act_dim, self.act_limit, self.output = obs_dim, act_dim, float(act_limit), output
         self.net = mlp([obs_dim, *hidden, act_dim])
 
+    def activations(self, obs: torch.Tensor) -> list[torch.Tensor]:
+        """The post-ReLU activity of every hidden layer."""
+        h, acts = check_obs(obs, self.obs_dim, "MLPActor"), []
+        for module in self.net:
+            h = module(h)
+            if isinstance(module, nn.ReLU):
+                acts.append(h)
+        return acts
+
+    def pre_output(self, obs: torch.Tensor) -> torch.Tensor:
+        """The last layer's output a, before ``act_limit * tanh``."""
+        return self.net(check_obs(obs, self.obs_dim, "MLPActor"))
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        a = self.net(check_obs(obs, self.obs_dim, "MLPActor"))
+        a = self.pre_output(obs)
         return self.act_limit * torch.tanh(a) if self.output == "tanh" else a
+
+
+POPMLP_OUTPUTS = ("relu", "bounded")  # the DNN's output populations: max(x, 0), or min(max(x, 0), 1)
 
 
 class PopMLPActor(nn.Module):
@@ -172,13 +188,21 @@ class PopMLPActor(nn.Module):
     non-negative population activities out, PopSAN's grouped decoder, then ``act_limit * tanh``
     (``output="tanh"``) or the raw decoder output (``"none"``). ``study/conversion.py`` copies
     its parameters into a PopSAN with layer-wise rescaling.
+
+    ``out_activation``: ``"relu"`` leaves the output populations unbounded; ``"bounded"`` clips
+    them to [0, 1], the range of the spike rate that replaces them after conversion (the decoder
+    then sums at most ``pop`` unit activities, so tanh cannot be driven far into saturation).
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden=(256, 256), in_pop: int = 10, out_pop: int = 10,
-                 act_limit: float = 1.0, output: str = "tanh", learnable_encoder: bool = True):
+                 act_limit: float = 1.0, output: str = "tanh", learnable_encoder: bool = True,
+                 out_activation: str = "relu"):
         super().__init__()
         check_output(output)
+        if out_activation not in POPMLP_OUTPUTS:
+            raise ValueError(f"out_activation must be one of {POPMLP_OUTPUTS}, got {out_activation!r}")
         self.obs_dim, self.act_dim, self.act_limit, self.output = obs_dim, act_dim, float(act_limit), output
+        self.out_activation = out_activation
         self.encoder = PopulationEncoder(obs_dim, in_pop, "deterministic", learnable_encoder, manual_grad=False)
         sizes = [obs_dim * in_pop, *hidden, act_dim * out_pop]
         self.layers = nn.ModuleList(nn.Linear(i, o) for i, o in zip(sizes[:-1], sizes[1:]))
@@ -191,10 +215,16 @@ class PopMLPActor(nn.Module):
         for layer in self.layers:
             h = torch.relu(layer(h))
             acts.append(h)
+        if self.out_activation == "bounded":
+            acts[-1] = acts[-1].clamp(max=1.0)
         return acts
 
+    def pre_output(self, s: torch.Tensor) -> torch.Tensor:
+        """The decoder's output a, before ``act_limit * tanh``."""
+        return self.decoder(self.activations(s)[-1])
+
     def forward(self, s: torch.Tensor) -> torch.Tensor:
-        a = self.decoder(self.activations(s)[-1])
+        a = self.pre_output(s)
         return self.act_limit * torch.tanh(a) if self.output == "tanh" else a
 
 
