@@ -1,4 +1,4 @@
-"""Command line: ``python -m popsan_lite COMMAND``, with twelve commands:
+"""Command line: ``python -m popsan_lite COMMAND``, with thirteen commands:
 
     train       train an actor with TD3, DDPG, SAC or PPO into a run folder
     evaluate    mean and std return of a run's deterministic policy
@@ -11,6 +11,7 @@
     sweep       a grid of training runs (a shipped spec or a TOML file), then its report
     rollout     an evaluation episode of one or more runs as a GIF
     site        the course site
+    grade       grade a folder of submitted notebooks
     bench       benchmarks (learn, speed)
 
 Each command is declared once, below, by a function that adds its arguments to its parser and
@@ -338,6 +339,22 @@ def _site(p, argv):
     def run(args):
         from .course.site import build_site
         return build_site(args.out, args.smoke, args.executed)
+    return run
+
+
+@command("grade", "grade a folder of submitted notebooks (one folder per student): a table of points per exercise")
+def _grade(p, argv):
+    p.add_argument("submissions", help="the folder holding one folder of notebooks per student")
+    p.add_argument("--seed", type=int, required=True,
+                   help="the lecturer's seed of the graded cases (keep it out of the students' copies)")
+    p.add_argument("--out", default=None, help="where grades.csv and feedback.csv go (default: the submissions folder)")
+    p.add_argument("--timeout", type=float, default=120.0, help="seconds allowed per submitted notebook")
+
+    def run(args):
+        from .course.grading import format_table, grade_folder
+        result = grade_folder(args.submissions, args.seed, args.out, args.timeout)
+        print(format_table(result))
+        print(f"grades: {result['grades']}\nfeedback: {result['feedback']}")
     return run
 
 

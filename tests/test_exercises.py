@@ -1,5 +1,6 @@
-"""Every exercise checker passes the reference solution, fails the starter (not done yet) and
-fails the typical mistakes, each with its one intended sentence."""
+"""Every exercise checker passes the reference solution on any seed, fails the starter (not done
+yet) and fails the typical mistakes, each parameter hard-coded among them, each with its one
+intended sentence."""
 import numpy as np
 import pytest
 import torch
@@ -23,8 +24,9 @@ CASES = [("01.lif_step", ex.check_lif_step), ("01.firing_count", ex.check_firing
 
 @pytest.mark.parametrize("name, check", CASES, ids=[c[0] for c in CASES])
 def test_solution_passes_and_starter_fails(name, check, capsys):
-    check(solution(name))
-    assert "correct on every hidden case" in capsys.readouterr().out
+    for seed in (0, 1, 2, 987_654_321):  # the notebooks' seed and graders' seeds
+        check(solution(name), seed)
+        assert "correct on every case checked" in capsys.readouterr().out
 
     def starter(*args):
         raise NotImplementedError("Student exercise")
@@ -106,10 +108,73 @@ def test_typical_mistakes_get_their_sentence(check, wrong, message):
         check(wrong)
 
 
-def test_exercise_helper_prints_for_students_and_raises_in_smoke_mode(capsys):
+def test_exercise_helper_checks_the_students_function_in_every_mode(capsys, monkeypatch):
     def starter(*args):
         raise NotImplementedError
-    assert ex.exercise("01.lif_step", starter) is False
-    assert capsys.readouterr().out.startswith("Not yet: lif_step is not done yet")
-    assert ex.exercise("01.lif_step", starter, smoke=True) is True  # the solution, checked
+    for smoke in ("0", "1"):  # the smoke mode of CI changes nothing: an unfinished exercise is never correct
+        monkeypatch.setenv("POPSAN_SMOKE", smoke)
+        assert ex.exercise("01.lif_step", starter) is False
+        out = capsys.readouterr().out
+        assert out.startswith("Not yet: lif_step is not done yet") and "correct" not in out
+        assert ex.exercise("04.td3_target", lambda *a: None) is False
+        assert "correct" not in capsys.readouterr().out
+    assert ex.exercise("01.lif_step", solution("01.lif_step")) is True
     assert set(ex.CHECKERS) == {name for name, _ in CASES}
+    with pytest.raises(ExerciseError, match="no exercise is called '04.td3'"):
+        ex.exercise("04.td3", starter)
+
+
+def _sol(name):
+    return solution(name)
+
+
+@pytest.mark.parametrize("check, wrong, message", [
+    # every parameter hard-coded at its usual value fails, named (issue: the bounds of Pendulum are +-2)
+    (ex.check_target_action, lambda mu, n, s, c, lim: _sol("04.target_action")(mu, n, s, c, 1.0), "limit is fixed at 1.0"),
+    (ex.check_target_action, lambda mu, n, s, c, lim: _sol("04.target_action")(mu, n, 0.2, c, lim), "sigma is fixed at 0.2"),
+    (ex.check_target_action, lambda mu, n, s, c, lim: _sol("04.target_action")(mu, n, s, 0.5, lim), "c is fixed at 0.5"),
+    (ex.check_td3_target, lambda r, d, q1, q2, g: _sol("04.td3_target")(r, d, q1, q2, 0.99), "gamma is fixed at 0.99"),
+    (ex.check_soft_q_target, lambda r, d, q1, q2, lp, al, g: _sol("05.soft_q_target")(r, d, q1, q2, lp, 0.2, g),
+     "alpha is fixed at 0.2"),
+    (ex.check_soft_q_target, lambda r, d, q1, q2, lp, al, g: _sol("05.soft_q_target")(r, d, q1, q2, lp, al, 0.99),
+     "gamma is fixed at 0.99"),
+    (ex.check_gae, lambda r, v, nv, e, g, l: _sol("06.gae")(r, v, nv, e, 0.99, l), "gamma is fixed at 0.99"),
+    (ex.check_gae, lambda r, v, nv, e, g, l: _sol("06.gae")(r, v, nv, e, g, 0.95), "lam is fixed at 0.95"),
+    (ex.check_clipped_surrogate, lambda lp, lo, A, c: _sol("06.clipped_surrogate")(lp, lo, A, 0.2), "clip is fixed at 0.2"),
+    (ex.check_conversion_factors, lambda ws, bs, ms, g: _sol("07.conversion_factors")(ws, bs, ms, 1.0), "global factor g"),
+    (ex.check_standardise, lambda p, m: _sol("09.standardise")(p, 0.1), "min_scale is fixed at 0.1"),
+    (ex.check_weight_mapping, lambda W, b, v: _sol("10.weight_mapping")(W, b, 0.5), "v_th is fixed at 0.5"),
+    (ex.check_kde_at, lambda p, x, h: _sol("09.kde_at")(p, x, 0.5), "the mean over points"),
+    (ex.check_population_decoder, lambda c, T, w, b: _sol("08.population_decoder")(c, 5, w, b), "a_j = sum_k"),
+    (ex.check_firing_count, lambda cur, T: _sol("01.firing_count")(cur, 5), "the neuron spikes"),
+    (ex.check_deterministic_encoder, lambda A, T: _sol("03.deterministic_encoder")(A, 5), "must return shape"),
+])
+def test_a_hard_coded_parameter_fails(check, wrong, message):
+    with pytest.raises(ExerciseError, match=message):
+        check(wrong, 0)
+
+
+def test_feedback_names_the_actual_mistake():
+    # a GAE that treats a truncation as terminal: the lesson's point, named
+    def gae_truncation_terminal(rew, val, next_val, ended, gamma, lam):
+        return _sol("06.gae")(rew, val, next_val * (1 - ended), ended, gamma, lam)
+    with pytest.raises(ExerciseError, match="a truncated episode did not end in a terminal state"):
+        ex.check_gae(gae_truncation_terminal)
+    # an L1 distance is called an L1 distance, not "its square"
+    with pytest.raises(ExerciseError, match="L1"):
+        ex.check_l2_separation(lambda e: float(torch.pdist(e, p=1).mean()))
+    # the integer-decay hint quotes the real numbers: -7 at d = 2048 shifts to -4, truncates to -3
+    with pytest.raises(ExerciseError, match=r"x = -7, d = 2048: the shift gives -4, Loihi -3"):
+        ex.check_integer_decay(lambda x, d: (x * (4096 - d)) >> 12)
+    # the standard +1e-6 stabiliser of the tanh correction is accepted
+    def stabilised(u, mu, log_std):
+        gauss = torch.distributions.Normal(mu, log_std.exp()).log_prob(u)
+        return (gauss - torch.log(1 - torch.tanh(u) ** 2 + 1e-6)).sum(-1)
+    ex.check_squashed_log_prob(stabilised)
+    # Student's pooled t is not Welch's
+    def pooled(a, b):
+        a, b = np.asarray(a), np.asarray(b)
+        sp = (np.var(a, ddof=1) + np.var(b, ddof=1)) / 2
+        return (a.mean() - b.mean()) / np.sqrt(sp * (1 / len(a) + 1 / len(b)))
+    with pytest.raises(ExerciseError, match="pooled"):
+        ex.check_welch_t(pooled)

@@ -8,6 +8,8 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
+from popsan_lite.course.grading import exercise_cells, exercise_names, hand_in, solution_source
+
 NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("*.ipynb"))
 
 
@@ -69,12 +71,23 @@ def test_notebook_layout(path):
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
 def test_notebook_executes_in_smoke_mode(path, tmp_path, tmp_path_factory, monkeypatch):
+    """The reference solutions are handed in as a student hands in work (``grading.hand_in``), and
+    every exercise check must then say correct: the checkers only ever check what is handed in."""
     monkeypatch.setenv("POPSAN_SMOKE", "1")
     monkeypatch.delenv("MPLBACKEND", raising=False)  # the kernel's own inline backend, as for a reader
-    nb = nbformat.read(path, as_version=4)
+    original = nbformat.read(path, as_version=4)
+    cells = exercise_cells(original)
+    assert len(cells) == len(exercise_names(original)) >= 1, "every checked exercise has its tagged cell"
+    nb = hand_in(original, {name: solution_source(name) for name in cells})
     client = NotebookClient(nb, timeout=600, kernel_name="python3",
                             resources={"metadata": {"path": str(tmp_path)}})
     client.execute()  # raises CellExecutionError on the first failing cell
+    checks = [c for c in nb.cells if c.cell_type == "code" and "exercise(" in c.source]
+    for cell in checks:
+        text = "".join(o.get("text", "") for o in cell.outputs)
+        assert text.count("correct on every case checked") == cell.source.count("exercise("), (cell.source, text)
+    for index in cells.values():  # the site renders the student's copy: the starters, never a solution
+        nb.cells[index] = original.cells[index]
     for i, cell in enumerate(nb.cells):  # every figure a cell shows reaches the reader
         if cell.cell_type == "code" and "plt.show()" in cell.source:
             images = [o for o in cell.outputs if "image/png" in o.get("data", {})]
@@ -83,6 +96,17 @@ def test_notebook_executes_in_smoke_mode(path, tmp_path, tmp_path_factory, monke
     executed = tmp_path_factory.getbasetemp() / "executed_notebooks"  # the site test renders these
     executed.mkdir(exist_ok=True)
     nbformat.write(nb, executed / path.name)
+
+
+def test_a_blank_notebook_is_never_told_it_is_correct(tmp_path, monkeypatch):
+    """Executed as committed (the starters unchanged), in smoke mode as CI runs it: every check
+    says the exercise is not done yet, and nothing says correct."""
+    monkeypatch.setenv("POPSAN_SMOKE", "1")
+    nb = nbformat.read(next(p for p in NOTEBOOKS if p.name.startswith("01_")), as_version=4)
+    NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    checks = ["".join(o.get("text", "") for o in c.outputs) for c in nb.cells
+              if c.cell_type == "code" and "exercise(" in c.source]
+    assert checks and all("Not yet:" in t and "not done yet" in t and "correct" not in t for t in checks)
 
 
 def test_papermill_sets_the_smoke_mode(tmp_path, monkeypatch):

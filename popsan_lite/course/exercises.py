@@ -1,10 +1,17 @@
 """Checkers for the notebooks' coding exercises.
 
-Each ``check_*`` runs a student's function on hidden cases against the library's own
-implementation and either prints one line of praise or raises ``ExerciseError`` with one
-sentence saying what is wrong. A starter that still raises ``NotImplementedError`` is reported
-as not done yet. The solutions live apart, in ``notebooks/solutions/`` (``solution(name)`` loads
-one; the notebooks' smoke runs use them, so CI checks every exercise end to end).
+Each ``check_*(fn, seed)`` runs the student's function on cases drawn from ``seed`` and compares
+it with the library's own implementation: it prints one line of praise or raises
+``ExerciseError`` with one sentence saying what is wrong. The cases are random over every
+argument the function takes (shapes, gamma, alpha, bounds, clip ranges, factors), so a constant
+written into the function fails, and the typical mistakes are named. A starter that still raises
+``NotImplementedError`` is reported as not done yet, in every mode: nothing here ever checks
+anything but the function it is handed.
+
+The notebooks check with seed 0; the grader (``course/grading.py``) checks the submitted
+functions with the lecturer's seed, cases the student's copy never ran. The solutions live
+apart, in ``notebooks/solutions/`` (``solution(name)`` loads one); the tests hand them in as a
+submission would be handed in.
 """
 from __future__ import annotations
 
@@ -66,20 +73,42 @@ def _shape(got) -> tuple | None:
 
 
 def _ok(what: str) -> None:
-    print(f"{what}: correct on every hidden case.")
+    print(f"{what}: correct on every case checked.")
+
+
+def _rng(seed: int, salt: int) -> np.random.Generator:
+    """The cases of one checker: the notebooks' self-checks use seed 0, the grader the lecturer's seed."""
+    return np.random.default_rng([int(seed), salt])
+
+
+def _t(x) -> torch.Tensor:
+    return torch.as_tensor(np.asarray(x, dtype=np.float64))
+
+
+def _hard_coded(what: str, got, compute, params: dict, usual: dict) -> None:
+    """Raise if ``got`` is what ``compute(**params)`` gives with one parameter replaced by its usual
+    value (``usual``) but not with the value passed: the student hard-coded that parameter."""
+    want = compute(**params)
+    for name, value in usual.items():
+        if value == params[name]:
+            continue
+        if _close(got, compute(**{**params, name: value})) and not _close(got, want):
+            raise ExerciseError(f"{what}: {name} is fixed at {value} in your function; use the argument {name} "
+                                f"(here it is {params[name]:.4g})")
 
 
 # -- notebook 01 ---------------------------------------------------------------------------------
-def check_lif_step(fn) -> None:
+def check_lif_step(fn, seed: int = 0) -> None:
     """``fn(c, v, o_prev, inp) -> (c, v, o)``: one step of Algorithm 1 lines 9-11 with hard reset."""
     what = "lif_step"
-    rng = np.random.default_rng(1)
+    rng = _rng(seed, 1)
     for case in range(40):
-        c, v = torch.tensor(rng.normal(0.3, 0.4, 6)), torch.tensor(rng.normal(0.3, 0.5, 6))
-        o_prev = torch.tensor((rng.random(6) < 0.5).astype(float))
-        inp = torch.tensor(rng.normal(0.2, 0.3, 6))
+        n = int(rng.integers(1, 9))
+        c, v = _t(rng.normal(0.3, 0.4, n)), _t(rng.normal(0.3, 0.5, n))
+        o_prev = _t(rng.random(n) < 0.5)
+        inp = _t(rng.normal(0.2, 0.3, n))
         if case == 0:  # the boundary: exactly at threshold does not fire
-            c, v, o_prev, inp = torch.zeros(6), torch.zeros(6), torch.zeros(6), torch.full((6,), V_TH)
+            c, v, o_prev, inp = torch.zeros(n), torch.zeros(n), torch.zeros(n), torch.full((n,), V_TH)
         want_c = D_C * c + inp
         want_v = D_V * v * (1 - o_prev) + want_c
         want_o = (want_v > V_TH).double()
@@ -95,11 +124,13 @@ def check_lif_step(fn) -> None:
     _ok(what)
 
 
-def check_firing_count(fn) -> None:
+def check_firing_count(fn, seed: int = 0) -> None:
     """``fn(current, T) -> int``: spikes of one hard-reset LIF neuron driven by a constant current."""
     what = "firing_count"
-    for current in np.linspace(0.0, 1.2, 49):
-        for T in (1, 5, 15):
+    rng = _rng(seed, 2)
+    currents = np.concatenate([np.linspace(0.0, 1.2, 25), rng.uniform(0.0, 1.5, 24)])
+    for current in currents:
+        for T in (1, int(rng.integers(2, 9)), int(rng.integers(9, 30))):
             want = int(simulate_lif(torch.full((T, 1), float(current), dtype=torch.float64))[2].sum())
             got = _call(fn, float(current), T, what=what)
             if got != want:
@@ -108,27 +139,31 @@ def check_firing_count(fn) -> None:
 
 
 # -- notebook 02 ---------------------------------------------------------------------------------
-def check_pseudo_gradient(fn) -> None:
+def check_pseudo_gradient(fn, seed: int = 0) -> None:
     """``fn(v) -> z(v)``: the rectangular pseudo-gradient (supplementary eq. 7), V_th = a = 0.5."""
     what = "pseudo_gradient"
-    v = torch.tensor([-1.0, -0.01, 0.0, 1e-6, 0.25, 0.5, 0.75, 0.999999, 1.0, 1.5], dtype=torch.float64)
+    edges = [-1.0, -0.01, 0.0, 1e-6, 0.25, 0.5, 0.75, 0.999999, 1.0, 1.5]
+    v = _t(edges + list(_rng(seed, 3).uniform(-1.0, 2.0, 20)))
     want = ((v - V_TH).abs() < WINDOW).double()
     got = _call(fn, v.clone(), what=what)
+    if _shape(got) != tuple(v.shape):
+        raise ExerciseError(f"{what} must return one value per voltage, shape {tuple(v.shape)}, got {_shape(got)}")
     if not _close(got, want):
-        edges = _close(torch.as_tensor(got, dtype=torch.float64)[[2, 8]], torch.ones(2))
+        at_edges = _close(torch.as_tensor(got, dtype=torch.float64)[[2, 8]], torch.ones(2))
         raise ExerciseError(f"{what}: the window is open, |v - V_th| < a: z must be 0 at v = 0 and v = 1"
-                            if edges else f"{what}: z(v) must be 1 inside |v - V_th| < a = {WINDOW} and 0 outside")
+                            if at_edges else f"{what}: z(v) must be 1 inside |v - V_th| < a = {WINDOW} and 0 outside")
     _ok(what)
 
 
-def check_bptt_step(fn) -> None:
+def check_bptt_step(fn, seed: int = 0) -> None:
     """``fn(g_o, v, o, g_v_next, g_c_next) -> (g_v, g_c)``: one step of the BPTT recursion
     (supplementary eq. 9, corrected), reset detached."""
     what = "bptt_step"
-    rng = np.random.default_rng(2)
+    rng = _rng(seed, 4)
     for _ in range(30):
-        g_o, g_v_next, g_c_next = (torch.tensor(rng.normal(size=5)) for _ in range(3))
-        v = torch.tensor(rng.normal(0.5, 0.5, 5))
+        n = int(rng.integers(1, 9))
+        g_o, g_v_next, g_c_next = (_t(rng.normal(size=n)) for _ in range(3))
+        v = _t(rng.normal(0.5, 0.5, n))
         o = (v > V_TH).double()
         z = ((v - V_TH).abs() < WINDOW).double()
         want_gv = z * g_o + D_V * (1 - o) * g_v_next
@@ -144,17 +179,17 @@ def check_bptt_step(fn) -> None:
 
 
 # -- notebook 03 ---------------------------------------------------------------------------------
-def check_gaussian_field(fn) -> None:
+def check_gaussian_field(fn, seed: int = 0) -> None:
     """``fn(s, mu, sigma) -> A``: paper eq. 1, broadcasting s (B, N, 1) against mu, sigma (N, P)."""
     what = "gaussian_field"
-    g = torch.Generator().manual_seed(3)
-    s = torch.randn(7, 4, 1, generator=g, dtype=torch.float64)
-    mu = torch.randn(4, 5, generator=g, dtype=torch.float64)
-    sigma = torch.rand(4, 5, generator=g, dtype=torch.float64) + 0.2
+    rng = _rng(seed, 5)
+    B, N, P = (int(k) for k in rng.integers(2, 9, size=3))
+    s, mu = _t(rng.normal(size=(B, N, 1))), _t(rng.normal(size=(N, P)))
+    sigma = _t(rng.uniform(0.2, 1.2, size=(N, P)))
     want = torch.exp(-0.5 * ((s - mu) / sigma) ** 2)
     got = _call(fn, s, mu, sigma, what=what)
-    if _shape(got) != (7, 4, 5):
-        raise ExerciseError(f"{what} must return shape (batch, obs_dim, pop) = (7, 4, 5), got {_shape(got)}")
+    if _shape(got) != (B, N, P):
+        raise ExerciseError(f"{what} must return shape (batch, obs_dim, pop) = {(B, N, P)}, got {_shape(got)}")
     if _close(got, torch.exp(-((s - mu) / sigma) ** 2)):
         raise ExerciseError(f"{what}: missing the factor 1/2 in the exponent of eq. 1")
     if not _close(got, want):
@@ -162,11 +197,12 @@ def check_gaussian_field(fn) -> None:
     _ok(what)
 
 
-def check_deterministic_encoder(fn) -> None:
+def check_deterministic_encoder(fn, seed: int = 0) -> None:
     """``fn(A, T) -> spikes (T, *A.shape)``: the one-step soft-reset IF encoder of paper eq. 2."""
     what = "deterministic_encoder"
-    A = torch.tensor([0.0, 0.2, 0.4, 0.5, 0.999, 1.0, 0.7], dtype=torch.float64)
-    for T in (1, 5, 12):
+    rng = _rng(seed, 6)
+    A = _t([0.0, 0.2, 0.4, 0.5, 0.999, 1.0, 0.7] + list(rng.random(int(rng.integers(1, 8)))))
+    for T in (1, 5, int(rng.integers(6, 20))):
         want = deterministic_spikes(A, T)
         got = _call(fn, A.clone(), T, what=what)
         if _shape(got) != (T, A.numel()):
@@ -186,157 +222,206 @@ def check_deterministic_encoder(fn) -> None:
 
 
 # -- notebook 04 ---------------------------------------------------------------------------------
-def check_td3_target(fn) -> None:
+def check_td3_target(fn, seed: int = 0) -> None:
     """``fn(r, d, q1_targ, q2_targ, gamma) -> y``: TD3's target from the twin target critics'
     values at (s', a'(s'))."""
     what = "td3_target"
-    r, d = torch.tensor([1.0, -1.0, 0.5]), torch.tensor([0.0, 1.0, 0.0])
-    q1, q2 = torch.tensor([2.5, 3.8, -1.0]), torch.tensor([2.0, 1.4, 4.0])
-    got = _call(fn, r, d, q1, q2, 0.99, what=what)
-    if _close(got, r + 0.99 * (1 - d) * torch.maximum(q1, q2)):
-        raise ExerciseError(f"{what}: use the min of the two target critics (clipped double-Q), not the max")
-    if _close(got, r + 0.99 * torch.minimum(q1, q2)):
-        raise ExerciseError(f"{what}: a terminal transition (d = 1) must not bootstrap: multiply by (1 - d)")
-    if not _close(got, r + 0.99 * (1 - d) * torch.minimum(q1, q2)):
-        raise ExerciseError(f"{what}: y = r + gamma (1 - d) min(Q_targ,1, Q_targ,2)")
+    rng = _rng(seed, 7)
+    for _ in range(5):
+        n = int(rng.integers(3, 12))
+        r, q1, q2 = _t(rng.normal(size=n)), _t(rng.normal(2, 2, n)), _t(rng.normal(2, 2, n))
+        d = _t(np.arange(n) % 3 == 1)
+        gamma = float(rng.uniform(0.5, 0.98))
+        target = lambda gamma, q=torch.minimum, dd=d: r + gamma * (1 - dd) * q(q1, q2)  # noqa: B023 (used in this iteration only)
+        got = _call(fn, r.clone(), d.clone(), q1.clone(), q2.clone(), gamma, what=what)
+        if _close(got, target(gamma, torch.maximum)):
+            raise ExerciseError(f"{what}: use the min of the two target critics (clipped double-Q), not the max")
+        if _close(got, target(gamma, dd=0.0)):
+            raise ExerciseError(f"{what}: a terminal transition (d = 1) must not bootstrap: multiply by (1 - d)")
+        _hard_coded(what, got, target, {"gamma": gamma}, {"gamma": 0.99})
+        if not _close(got, target(gamma)):
+            raise ExerciseError(f"{what}: y = r + gamma (1 - d) min(Q_targ,1, Q_targ,2)")
     _ok(what)
 
 
-def check_target_action(fn) -> None:
+def check_target_action(fn, seed: int = 0) -> None:
     """``fn(mu_targ, noise, sigma, c, limit) -> a'``: TD3's smoothed target action, where ``noise``
     is a standard normal draw."""
     what = "target_action"
-    mu = torch.tensor([0.0, 0.9, -0.95, 0.3])
-    noise = torch.tensor([3.0, 1.0, -1.0, -0.5])
-    want = (mu + (0.2 * noise).clamp(-0.5, 0.5)).clamp(-1.0, 1.0)
-    got = _call(fn, mu, noise, 0.2, 0.5, 1.0, what=what)
-    if _close(got, (mu + 0.2 * noise).clamp(-1.0, 1.0)) and not _close(got, want):
-        raise ExerciseError(f"{what}: clip the noise itself to [-c, c] before adding it")
-    if _close(got, mu + (0.2 * noise).clamp(-0.5, 0.5)) and not _close(got, want):
-        raise ExerciseError(f"{what}: clip the target action to the action bounds [-limit, limit]")
-    if not _close(got, want):
-        raise ExerciseError(f"{what}: a' = clip(mu_targ + clip(sigma * noise, -c, c), -limit, limit)")
+    rng = _rng(seed, 8)
+    for _ in range(5):
+        n = int(rng.integers(4, 12))
+        limit = float(rng.uniform(0.4, 3.0))
+        sigma, c = float(rng.uniform(0.1, 0.6)) * limit, float(rng.uniform(0.2, 0.7)) * limit
+        mu = _t(rng.uniform(-limit, limit, n))
+        noise = _t(rng.normal(0, 2.5, n))
+        action = lambda sigma, c, limit: (mu + (sigma * noise).clamp(-c, c)).clamp(-limit, limit)  # noqa: B023 (used in this iteration only)
+        want = action(sigma, c, limit)
+        got = _call(fn, mu.clone(), noise.clone(), sigma, c, limit, what=what)
+        if _close(got, (mu + sigma * noise).clamp(-limit, limit)) and not _close(got, want):
+            raise ExerciseError(f"{what}: clip the noise itself to [-c, c] before adding it")
+        if _close(got, mu + (sigma * noise).clamp(-c, c)) and not _close(got, want):
+            raise ExerciseError(f"{what}: clip the target action to the action bounds [-limit, limit]")
+        _hard_coded(what, got, action, {"sigma": sigma, "c": c, "limit": limit}, {"sigma": 0.2, "c": 0.5, "limit": 1.0})
+        if not _close(got, want):
+            raise ExerciseError(f"{what}: a' = clip(mu_targ + clip(sigma * noise, -c, c), -limit, limit)")
     _ok(what)
 
 
 # -- notebook 05 ---------------------------------------------------------------------------------
-def check_squashed_log_prob(fn) -> None:
+def check_squashed_log_prob(fn, seed: int = 0) -> None:
     """``fn(u, mu, log_std) -> log pi``: the log-density of a = tanh(u), u ~ N(mu, exp(log_std)),
-    summed over the last dimension."""
+    summed over the last dimension. A stabiliser such as ``log(1 - tanh(u)^2 + 1e-6)`` is accepted:
+    the cases keep |u| < 2, where it moves the result by less than 1e-4."""
     what = "squashed_log_prob"
-    g = torch.Generator().manual_seed(5)
-    mu, log_std = torch.randn(6, 3, generator=g, dtype=torch.float64), torch.randn(6, 3, generator=g, dtype=torch.float64) * 0.3
-    u = mu + log_std.exp() * torch.randn(6, 3, generator=g, dtype=torch.float64)
+    rng = _rng(seed, 9)
+    B, A = int(rng.integers(2, 10)), int(rng.integers(1, 6))
+    mu, log_std = _t(rng.uniform(-1, 1, (B, A))), _t(rng.normal(0, 0.3, (B, A)))
+    u = (mu + log_std.exp() * _t(rng.normal(size=(B, A)))).clamp(-1.9, 1.9)
     gauss = torch.distributions.Normal(mu, log_std.exp()).log_prob(u)
     want = (gauss - torch.log(1 - torch.tanh(u) ** 2)).sum(-1)
     got = _call(fn, u, mu, log_std, what=what)
     if _close(got, gauss.sum(-1)):
         raise ExerciseError(f"{what}: add the change of variables: subtract sum_j log(1 - tanh(u_j)^2)")
-    if _shape(got) != (6,):
-        raise ExerciseError(f"{what} must sum over the action dimension: shape (batch,) = (6,)")
-    if not _close(got, want):
+    if _shape(got) != (B,):
+        raise ExerciseError(f"{what} must sum over the action dimension: shape (batch,) = ({B},)")
+    if not _close(got, want, atol=1e-4):
         raise ExerciseError(f"{what}: log N(u; mu, sigma) - sum_j log(1 - tanh(u_j)^2), summed over actions")
     _ok(what)
 
 
-def check_soft_q_target(fn) -> None:
+def check_soft_q_target(fn, seed: int = 0) -> None:
     """``fn(r, d, q1_targ, q2_targ, logp_next, alpha, gamma) -> y``: SAC's soft target
     y = r + gamma (1 - d) (min(Q1', Q2') - alpha log pi(a'|s')) (``rl/sac.py``, compute_target)."""
     what = "soft_q_target"
-    g = torch.Generator().manual_seed(15)
-    r, q1, q2, logp = (torch.randn(8, generator=g, dtype=torch.float64) for _ in range(4))
-    d = torch.tensor([0, 0, 1, 0, 0, 1, 0, 0], dtype=torch.float64)
-    alpha, gamma = 0.2, 0.99
-    want = r + gamma * (1 - d) * (torch.minimum(q1, q2) - alpha * logp)
-    got = _call(fn, r.clone(), d.clone(), q1.clone(), q2.clone(), logp.clone(), alpha, gamma, what=what)
-    if _close(got, r + gamma * (1 - d) * torch.minimum(q1, q2)):
-        raise ExerciseError(f"{what}: that is TD3's target; the soft target also subtracts alpha log pi(a'|s')")
-    if _close(got, r + gamma * (1 - d) * (torch.minimum(q1, q2) + alpha * logp)):
-        raise ExerciseError(f"{what}: the entropy bonus is -alpha log pi(a'|s'): subtract it, do not add it")
-    if _close(got, r + gamma * (1 - d) * (torch.maximum(q1, q2) - alpha * logp)):
-        raise ExerciseError(f"{what}: use the min of the two target critics, as TD3 does")
-    if not _close(got, want):
-        raise ExerciseError(f"{what}: y = r + gamma (1 - d) (min(Q1', Q2') - alpha log pi(a'|s'))")
+    rng = _rng(seed, 10)
+    for _ in range(5):
+        n = int(rng.integers(4, 12))
+        r, q1, q2, logp = (_t(rng.normal(size=n)) for _ in range(4))
+        d = _t(np.arange(n) % 3 == 2)
+        alpha, gamma = float(rng.uniform(0.05, 0.6)), float(rng.uniform(0.5, 0.98))
+        target = lambda alpha, gamma, q=torch.minimum, sign=-1.0: r + gamma * (1 - d) * (q(q1, q2) + sign * alpha * logp)  # noqa: B023 (used in this iteration only)
+        got = _call(fn, r.clone(), d.clone(), q1.clone(), q2.clone(), logp.clone(), alpha, gamma, what=what)
+        if _close(got, target(0.0, gamma)):
+            raise ExerciseError(f"{what}: that is TD3's target; the soft target also subtracts alpha log pi(a'|s')")
+        if _close(got, target(alpha, gamma, sign=1.0)):
+            raise ExerciseError(f"{what}: the entropy bonus is -alpha log pi(a'|s'): subtract it, do not add it")
+        if _close(got, target(alpha, gamma, q=torch.maximum)):
+            raise ExerciseError(f"{what}: use the min of the two target critics, as TD3 does")
+        _hard_coded(what, got, target, {"alpha": alpha, "gamma": gamma}, {"alpha": 0.2, "gamma": 0.99})
+        if not _close(got, target(alpha, gamma)):
+            raise ExerciseError(f"{what}: y = r + gamma (1 - d) (min(Q1', Q2') - alpha log pi(a'|s'))")
     _ok(what)
 
 
 # -- notebook 06 ---------------------------------------------------------------------------------
-def check_gae(fn) -> None:
+def check_gae(fn, seed: int = 0) -> None:
     """``fn(rew, val, next_val, ended, gamma, lam) -> advantages`` over (steps, envs), where
     ``next_val`` is V(s_(t+1)) (V of the final observation when truncated, 0 when terminal)."""
     what = "gae"
-    g = torch.Generator().manual_seed(6)
-    rew, val = torch.randn(9, 3, generator=g), torch.randn(9, 3, generator=g)
-    next_val = torch.randn(9, 3, generator=g)
-    ended = torch.zeros(9, 3)
-    ended[3, 0] = ended[6, 1] = ended[8, 2] = 1.0
-    next_val[3, 0] = 0.0  # a terminal step; (6, 1) is a truncation that bootstraps from next_val
-    want, _ = reference_gae(rew, val, next_val, ended, 0.9, 0.8)
-    got = _call(fn, rew, val, next_val, ended, 0.9, 0.8, what=what)
-    no_cut, _ = reference_gae(rew, val, next_val, torch.zeros_like(ended), 0.9, 0.8)
-    if _close(got, no_cut):
-        raise ExerciseError(f"{what}: the advantage chain must be cut where an episode ended: (1 - ended_t)")
-    if not _close(got, want, atol=1e-5):
-        raise ExerciseError(f"{what}: delta_t = r_t + gamma next_val_t - val_t; A_t = delta_t + gamma lam (1 - ended_t) A_(t+1), from the last step back")
+    rng = _rng(seed, 11)
+    for _ in range(4):
+        steps, envs = int(rng.integers(6, 14)), int(rng.integers(2, 5))
+        rew, val, next_val = (_t(rng.normal(size=(steps, envs))) for _ in range(3))
+        ended = torch.zeros(steps, envs, dtype=torch.float64)
+        for e in range(envs):  # one terminal and one truncation per environment
+            term, trunc = rng.choice(steps - 1, size=2, replace=False)
+            ended[term, e] = ended[trunc, e] = 1.0
+            next_val[term, e] = 0.0  # a terminal step has no future; the truncation bootstraps from next_val
+        gamma, lam = float(rng.uniform(0.8, 0.99)), float(rng.uniform(0.8, 0.97))
+        adv = lambda gamma, lam, nv=next_val, cut=ended: reference_gae(rew, val, nv, cut, gamma, lam)[0]  # noqa: B023 (used in this iteration only)
+        got = _call(fn, rew.clone(), val.clone(), next_val.clone(), ended.clone(), gamma, lam, what=what)
+        if _shape(got) != (steps, envs):
+            raise ExerciseError(f"{what} must return the advantages, shape (steps, envs) = {(steps, envs)}, got {_shape(got)}")
+        if _close(got, adv(gamma, lam, cut=torch.zeros_like(ended)), atol=1e-5):
+            raise ExerciseError(f"{what}: the advantage chain must be cut where an episode ended: (1 - ended_t)")
+        if _close(got, adv(gamma, lam, nv=next_val * (1 - ended)), atol=1e-5):
+            raise ExerciseError(f"{what}: a truncated episode did not end in a terminal state: its step bootstraps from "
+                                "next_val (V of the final observation, already 0 at terminal steps); do not multiply "
+                                "next_val by (1 - ended)")
+        if _close(got, adv(gamma, lam, cut=torch.zeros_like(ended), nv=next_val * (1 - ended)), atol=1e-5):
+            raise ExerciseError(f"{what}: the bootstrap and the cut are mixed up: next_val enters every delta as it is; "
+                                "(1 - ended_t) multiplies gamma lam A_(t+1)")
+        for name, usual in (("gamma", 0.99), ("lam", 0.95)):
+            params = {"gamma": gamma, "lam": lam}
+            if _close(got, adv(**{**params, name: usual}), atol=1e-5):
+                raise ExerciseError(f"{what}: {name} is fixed at {usual} in your function; use the argument {name}")
+        if not _close(got, adv(gamma, lam), atol=1e-5):
+            raise ExerciseError(f"{what}: delta_t = r_t + gamma next_val_t - val_t; "
+                                "A_t = delta_t + gamma lam (1 - ended_t) A_(t+1), from the last step back")
     _ok(what)
 
 
-def check_clipped_surrogate(fn) -> None:
+def check_clipped_surrogate(fn, seed: int = 0) -> None:
     """``fn(logp, logp_old, adv, clip) -> loss``: PPO's clipped surrogate as a loss to minimise,
     -mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A)), rho = exp(logp - logp_old) (``rl/ppo.py``)."""
     what = "clipped_surrogate"
-    g = torch.Generator().manual_seed(16)
-    logp_old = torch.randn(32, generator=g, dtype=torch.float64) - 1.0
-    logp = logp_old + 0.5 * torch.randn(32, generator=g, dtype=torch.float64)  # ratios well outside [0.8, 1.2]
-    adv = torch.randn(32, generator=g, dtype=torch.float64)
-    eps = 0.2
-    rho = torch.exp(logp - logp_old)
-    want = -torch.min(rho * adv, rho.clamp(1 - eps, 1 + eps) * adv).mean()
-    got = _call(fn, logp.clone(), logp_old.clone(), adv.clone(), eps, what=what)
-    if torch.as_tensor(got).numel() != 1:
-        raise ExerciseError(f"{what} must return one number: the mean over the minibatch")
-    if _close(got, -want):
-        raise ExerciseError(f"{what}: the optimiser minimises, so return minus the mean of the surrogate")
-    if _close(got, -(rho.clamp(1 - eps, 1 + eps) * adv).mean()):
-        raise ExerciseError(f"{what}: take the min of the unclipped and the clipped term, so the clip only ever removes incentive")
-    if _close(got, -(rho * adv).mean()):
-        raise ExerciseError(f"{what}: clip the ratio to [1 - eps, 1 + eps] in the second term")
-    if not _close(got, want):
-        raise ExerciseError(f"{what}: rho = exp(logp - logp_old); -mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A))")
+    rng = _rng(seed, 12)
+    for _ in range(4):
+        n = int(rng.integers(16, 48))
+        logp_old = _t(rng.normal(size=n) - 1.0)
+        logp = logp_old + _t(0.5 * rng.normal(size=n))  # ratios well outside [1 - eps, 1 + eps]
+        adv = _t(rng.normal(size=n))
+        eps = float(rng.uniform(0.1, 0.35))
+        rho = torch.exp(logp - logp_old)
+        loss = lambda clip: -torch.min(rho * adv, rho.clamp(1 - clip, 1 + clip) * adv).mean()  # noqa: B023 (used in this iteration only)
+        got = _call(fn, logp.clone(), logp_old.clone(), adv.clone(), eps, what=what)
+        if torch.as_tensor(got).numel() != 1:
+            raise ExerciseError(f"{what} must return one number: the mean over the minibatch")
+        if _close(got, -loss(eps)):
+            raise ExerciseError(f"{what}: the optimiser minimises, so return minus the mean of the surrogate")
+        if _close(got, -(rho.clamp(1 - eps, 1 + eps) * adv).mean()):
+            raise ExerciseError(f"{what}: take the min of the unclipped and the clipped term, so the clip only ever removes incentive")
+        if _close(got, -(rho * adv).mean()):
+            raise ExerciseError(f"{what}: clip the ratio to [1 - eps, 1 + eps] in the second term")
+        _hard_coded(what, got, loss, {"clip": eps}, {"clip": 0.2})
+        if not _close(got, loss(eps)):
+            raise ExerciseError(f"{what}: rho = exp(logp - logp_old); -mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A))")
     _ok(what)
 
 
 # -- notebook 07 ---------------------------------------------------------------------------------
-def check_conversion_factors(fn) -> None:
+def check_conversion_factors(fn, seed: int = 0) -> None:
     """``fn(weights, biases, maxima, g) -> (weights, biases)``: layer-wise rescaling of DNN-to-SNN
     conversion (supplementary Sec. 3), lambda_0 = 1: W_k g lambda_(k-1) / lambda_k, b_k g / lambda_k."""
     what = "conversion_factors"
-    g_ = torch.Generator().manual_seed(7)
-    weights = [torch.randn(4, 3, generator=g_), torch.randn(2, 4, generator=g_)]
-    biases = [torch.randn(4, generator=g_), torch.randn(2, generator=g_)]
-    maxima, g = [2.0, 2.5], 0.5
-    want_w = [g * weights[0] * 1.0 / 2.0, g * weights[1] * 2.0 / 2.5]
-    want_b = [g * biases[0] / 2.0, g * biases[1] / 2.5]
-    gw, gb = _call(fn, [w.clone() for w in weights], [b.clone() for b in biases], list(maxima), g, what=what,
-                   returns="(weights, biases)")
-    if all(_close(a, b) for a, b in zip(gw, [g * w / m for w, m in zip(weights, maxima)])) and not _close(gw[1], want_w[1]):
-        raise ExerciseError(f"{what}: the weights also take the previous layer's maximum: W_k g lambda_(k-1) / lambda_k")
-    if not all(_close(a, b) for a, b in zip(gw, want_w)):
-        raise ExerciseError(f"{what}: W_k^SNN = g W_k lambda_(k-1) / lambda_k, with lambda_0 = 1")
-    if not all(_close(a, b) for a, b in zip(gb, want_b)):
-        raise ExerciseError(f"{what}: b_k^SNN = g b_k / lambda_k")
+    rng = _rng(seed, 13)
+    for _ in range(3):
+        sizes = [int(k) for k in rng.integers(2, 7, size=int(rng.integers(3, 5)))]
+        weights = [_t(rng.normal(size=(o, i))) for i, o in zip(sizes[:-1], sizes[1:])]
+        biases = [_t(rng.normal(size=o)) for o in sizes[1:]]
+        maxima = [float(m) for m in rng.uniform(0.5, 4.0, size=len(weights))]
+        g = float(rng.choice([0.1, 0.3, 0.5, 0.7, 0.9]))
+        prev = [1.0, *maxima[:-1]]
+        want_w = [g * w * p / m for w, p, m in zip(weights, prev, maxima)]
+        want_b = [g * b / m for b, m in zip(biases, maxima)]
+        gw, gb = _call(fn, [w.clone() for w in weights], [b.clone() for b in biases], list(maxima), g, what=what,
+                       returns="(weights, biases)")
+        if len(gw) != len(weights) or len(gb) != len(biases):
+            raise ExerciseError(f"{what} must return one weight matrix and one bias per layer ({len(weights)} here)")
+        if all(_close(a, g * w / m) for a, w, m in zip(gw, weights, maxima)):
+            raise ExerciseError(f"{what}: the weights also take the previous layer's maximum: W_k g lambda_(k-1) / lambda_k")
+        if all(_close(a, w * p / m) for a, w, p, m in zip(gw, weights, prev, maxima)):
+            raise ExerciseError(f"{what}: multiply by the global factor g (the argument, {g} here)")
+        if not all(_close(a, b) for a, b in zip(gw, want_w)):
+            raise ExerciseError(f"{what}: W_k^SNN = g W_k lambda_(k-1) / lambda_k, with lambda_0 = 1")
+        if not all(_close(a, b) for a, b in zip(gb, want_b)):
+            raise ExerciseError(f"{what}: b_k^SNN = g b_k / lambda_k")
     _ok(what)
 
 
-def check_ratesan_probabilities(fn) -> None:
+def check_ratesan_probabilities(fn, seed: int = 0) -> None:
     """``fn(s) -> p`` (B, 2 obs_dim): RateSAN's input firing probabilities, s / 3 clipped to [-1, 1]
     and split by sign, interleaved [pos_0, neg_0, pos_1, neg_1, ...] (``snn/ratesan.py``)."""
     what = "ratesan_probabilities"
-    s = torch.tensor([[1.5, -0.3, 4.0], [-6.0, 0.0, 2.4]], dtype=torch.float64)
+    rng = _rng(seed, 14)
+    B, N = int(rng.integers(2, 7)), int(rng.integers(2, 7))
+    s = _t(rng.normal(0, 3, (B, N)))
+    s[0, 0], s[-1, -1] = 4.0, -6.0  # beyond the clip on both sides
     want = RateSAN.firing_probabilities(s)
     got = _call(fn, s.clone(), what=what)
-    if _shape(got) != (2, 6):
-        raise ExerciseError(f"{what} must return (B, 2 obs_dim) = (2, 6): one positive and one negative neuron per dimension")
+    if _shape(got) != (B, 2 * N):
+        raise ExerciseError(f"{what} must return (B, 2 obs_dim) = {(B, 2 * N)}: one positive and one negative neuron per dimension")
     x = (s / 3).clamp(-1, 1)
     if _close(got, torch.cat([x.clamp(min=0), (-x).clamp(min=0)], dim=1)):
         raise ExerciseError(f"{what}: interleave the pairs, [pos_0, neg_0, pos_1, neg_1, ...], not all positives first")
@@ -348,42 +433,47 @@ def check_ratesan_probabilities(fn) -> None:
 
 
 # -- notebook 08 ---------------------------------------------------------------------------------
-def check_l2_separation(fn) -> None:
+def check_l2_separation(fn, seed: int = 0) -> None:
     """``fn(encodings) -> float``: the mean L2 distance over all pairs of rows (paper Sec. 3.3)."""
     what = "l2_separation"
-    x = torch.tensor([[1.0, 0.0, 1.0], [0.0, 1.0, 1.0], [1.0, 0.0, 1.0], [0.0, 0.0, 0.0]], dtype=torch.float64)
+    rng = _rng(seed, 15)
+    n, dim, T = int(rng.integers(4, 9)), int(rng.integers(3, 9)), int(rng.integers(3, 8))
+    x = _t(rng.integers(0, T + 1, size=(n, dim)) / T)  # firing rates: L1, L2 and squared L2 all differ
+    x[1] = x[0]  # two identical encodings: a zero distance that counts
     want = float(torch.pdist(x).mean())
-    got = _call(fn, x.clone(), what=what)
-    with_self = float(torch.cdist(x, x).mean())
-    if abs(float(got) - with_self) < 1e-9:
+    got = float(_call(fn, x.clone(), what=what))
+    close = lambda value: abs(got - value) < 1e-9
+    if close(float(torch.cdist(x, x).mean())):
         raise ExerciseError(f"{what}: average over pairs of different observations only (i < j), not the zero self-distances")
-    if abs(float(got) - float((torch.pdist(x) ** 2).mean())) < 1e-9 and abs(float(got) - want) > 1e-9:
+    if close(float((torch.pdist(x) ** 2).mean())) and not close(want):
         raise ExerciseError(f"{what}: use the L2 distance itself, not its square")
-    if abs(float(got) - want) > 1e-9:
+    if close(float(torch.pdist(x, p=1).mean())) and not close(want):
+        raise ExerciseError(f"{what}: that is the L1 (city-block) distance; the paper's separation is the L2 distance "
+                            "sqrt(sum_k (e_ik - e_jk)^2)")
+    if not close(want):
         raise ExerciseError(f"{what}: the mean over all pairs i < j of ||e_i - e_j||_2")
     _ok(what)
 
 
-def check_population_decoder(fn) -> None:
+def check_population_decoder(fn, seed: int = 0) -> None:
     """``fn(counts, T, weight, bias) -> actions``: paper eq. 5, fr = counts / T over (B, act_dim * pop),
     a_j = sum_k w_jk fr_jk + b_j (``snn/coding.py``, PopulationDecoder)."""
     what = "population_decoder"
-    rng = np.random.default_rng(18)
-    T, act_dim, pop = 5, 3, 4
-    counts = torch.as_tensor(rng.integers(0, T + 1, size=(6, act_dim * pop)), dtype=torch.float64)
-    weight = torch.as_tensor(rng.normal(size=(act_dim, pop)))
-    bias = torch.as_tensor(rng.normal(size=act_dim))
+    rng = _rng(seed, 16)
+    B, T, act_dim, pop = (int(k) for k in (rng.integers(2, 9), rng.integers(3, 12), rng.integers(2, 5), rng.integers(2, 7)))
+    counts = _t(rng.integers(0, T + 1, size=(B, act_dim * pop)))
+    weight, bias = _t(rng.normal(size=(act_dim, pop))), _t(rng.normal(size=act_dim))
     decoder = PopulationDecoder(act_dim, pop).double()
     with torch.no_grad():
         decoder.weight.copy_(weight)
         decoder.bias.copy_(bias)
         want = decoder(counts / T)
     got = _call(fn, counts.clone(), T, weight.clone(), bias.clone(), what=what)
-    if _shape(got) != (6, act_dim):
-        raise ExerciseError(f"{what} must return (B, act_dim) = (6, 3): one action per population")
-    if _close(got, (counts.view(6, act_dim, pop) * weight).sum(-1) + bias):
+    if _shape(got) != (B, act_dim):
+        raise ExerciseError(f"{what} must return (B, act_dim) = {(B, act_dim)}: one action per population")
+    if _close(got, (counts.view(B, act_dim, pop) * weight).sum(-1) + bias):
         raise ExerciseError(f"{what}: decode firing rates, not counts: divide the counts by T")
-    if _close(got, ((counts / T).view(6, act_dim, pop) * weight).sum(-1)):
+    if _close(got, ((counts / T).view(B, act_dim, pop) * weight).sum(-1)):
         raise ExerciseError(f"{what}: add each action's bias b_j")
     if not _close(got, want):
         raise ExerciseError(f"{what}: a_j = sum_k w_jk (counts_jk / T) + b_j, population j holding neurons j*pop .. (j+1)*pop - 1")
@@ -391,14 +481,15 @@ def check_population_decoder(fn) -> None:
 
 
 # -- notebook 09 ---------------------------------------------------------------------------------
-def check_kde_at(fn) -> None:
+def check_kde_at(fn, seed: int = 0) -> None:
     """``fn(points, x, h) -> density``: a 2-D Gaussian kernel density estimate at ``x`` with
     bandwidth ``h`` on already standardised ``points`` (n, 2)."""
     what = "kde_at"
-    rng = np.random.default_rng(9)
-    pts = rng.normal(size=(40, 2))
-    for x in (np.zeros(2), np.array([0.5, -1.0]), np.array([2.0, 2.0])):
-        for h in (0.3, 0.8):
+    rng = _rng(seed, 17)
+    pts = rng.normal(size=(int(rng.integers(20, 60)), 2))
+    for x in (np.zeros(2), rng.normal(size=2), rng.normal(size=2) * 2):
+        for h in rng.uniform(0.2, 1.2, size=2):
+            h = float(h)
             want = float(np.mean(np.exp(-((pts - x) ** 2).sum(1) / (2 * h * h))) / (2 * np.pi * h * h))
             got = float(_call(fn, pts.copy(), x.copy(), h, what=what))
             if np.isclose(got, want * 2 * np.pi * h * h, rtol=1e-7, atol=0) and not np.isclose(got, want, rtol=1e-7, atol=0):
@@ -408,105 +499,125 @@ def check_kde_at(fn) -> None:
     _ok(what)
 
 
-def check_standardise(fn) -> None:
+def check_standardise(fn, seed: int = 0) -> None:
     """``fn(points, min_scale) -> scaled``: each column of (n, 2) minus its mean, divided by its
     standard deviation floored at ``min_scale`` (``study/analysis.py``, receptive_fields)."""
     what = "standardise"
-    rng = np.random.default_rng(19)
-    pts = np.column_stack([np.full(30, 0.4), rng.normal(size=30)])  # a neuron that always fires at 0.4
-    pts[:5, 0] = 0.6  # ... almost always: std 0.07, below the floor
-    want = (pts - pts.mean(0)) / np.maximum(pts.std(0), 0.1)
-    got = np.asarray(_call(fn, pts.copy(), 0.1, what=what), dtype=float)
+    rng = _rng(seed, 18)
+    n = int(rng.integers(20, 50))
+    pts = np.column_stack([np.full(n, 0.4), rng.normal(size=n)])  # a neuron that always fires at 0.4
+    pts[:5, 0] = 0.6  # ... almost always: its std is below the floor
+    min_scale = float(rng.uniform(1.1, 2.0) * pts[:, 0].std())
+    want = (pts - pts.mean(0)) / np.maximum(pts.std(0), min_scale)
+    got = np.asarray(_call(fn, pts.copy(), min_scale, what=what), dtype=float)
     if got.shape != pts.shape:
-        raise ExerciseError(f"{what} must return an array shaped like points, (30, 2)")
+        raise ExerciseError(f"{what} must return an array shaped like points, {pts.shape}")
     if np.allclose(got, (pts - pts.mean(0)) / pts.std(0)):
         raise ExerciseError(f"{what}: floor the standard deviation at min_scale, or a nearly constant rate is blown up")
-    if np.allclose(got, (pts - pts.mean(0)) / np.maximum(pts.std(0, ddof=1), 0.1)):
+    if np.allclose(got, (pts - pts.mean(0)) / np.maximum(pts.std(0, ddof=1), min_scale)):
         raise ExerciseError(f"{what}: use the population standard deviation (ddof = 0), as the library does")
+    if np.allclose(got, (pts - pts.mean(0)) / np.maximum(pts.std(0), 0.1)) and not np.allclose(got, want):
+        raise ExerciseError(f"{what}: min_scale is fixed at 0.1 in your function; use the argument min_scale")
     if not np.allclose(got, want):
         raise ExerciseError(f"{what}: (points - mean) / max(std, min_scale), column by column")
     _ok(what)
 
 
 # -- notebook 12 ---------------------------------------------------------------------------------
-def check_standard_error(fn) -> None:
+def check_standard_error(fn, seed: int = 0) -> None:
     """``fn(values) -> float``: the standard error of the mean of per-seed results (sample std,
     ddof = 1, over sqrt(n))."""
     what = "standard_error"
-    for values in ([4243.0, 4505.0, 4706.0], [1.0, 2.0], [5.0, 5.0, 5.0, 9.0]):
-        v = np.array(values)
-        want = float(v.std(ddof=1) / np.sqrt(len(v)))
-        got = float(_call(fn, list(values), what=what))
-        if abs(got - float(v.std(ddof=0) / np.sqrt(len(v)))) < 1e-9 and abs(got - want) > 1e-9:
+    rng = _rng(seed, 19)
+    for n in (3, 2, int(rng.integers(4, 11))):
+        v = rng.normal(rng.uniform(-2000, 5000), rng.uniform(10, 900), n)
+        want = float(v.std(ddof=1) / np.sqrt(n))
+        got = float(_call(fn, list(v), what=what))
+        close = lambda value: abs(got - value) < 1e-9 * max(1.0, abs(value))  # noqa: B023 (used in this iteration only)
+        if close(float(v.std(ddof=0) / np.sqrt(n))):
             raise ExerciseError(f"{what}: use the sample standard deviation (ddof = 1) for a handful of seeds")
-        if abs(got - float(v.std(ddof=1))) < 1e-9 and abs(got - want) > 1e-9:
+        if close(float(v.std(ddof=1))):
             raise ExerciseError(f"{what}: divide the standard deviation by sqrt(number of seeds)")
-        if abs(got - want) > 1e-9:
+        if not close(want):
             raise ExerciseError(f"{what}: std(values, ddof=1) / sqrt(len(values))")
     _ok(what)
 
 
-def check_welch_t(fn) -> None:
+def check_welch_t(fn, seed: int = 0) -> None:
     """``fn(a, b) -> t``: Welch's t statistic of two sets of per-seed results,
     (mean(a) - mean(b)) / sqrt(var(a) / n_a + var(b) / n_b) with sample variances (ddof = 1)."""
     what = "welch_t"
-    for a, b in (([5326.0, 4975.0, 4800.0], [3100.0, 4200.0, 2500.0]), ([1.0, 2.0, 4.0, 8.0], [3.0, 3.5]),
-                 ([10.0, 11.0], [12.0, 9.0, 13.0, 14.0, 8.0])):
-        x, y = np.array(a), np.array(b)
-        want = float((x.mean() - y.mean()) / np.sqrt(x.var(ddof=1) / x.size + y.var(ddof=1) / y.size))
-        got = float(_call(fn, list(a), list(b), what=what))
+    rng = _rng(seed, 20)
+    for na, nb in ((3, 3), (4, 2), (int(rng.integers(2, 8)), int(rng.integers(2, 8)))):
+        x = rng.normal(rng.uniform(2000, 5000), rng.uniform(100, 900), na)
+        y = rng.normal(rng.uniform(2000, 5000), rng.uniform(100, 900), nb)
+        want = float((x.mean() - y.mean()) / np.sqrt(x.var(ddof=1) / na + y.var(ddof=1) / nb))
+        got = float(_call(fn, list(x), list(y), what=what))
         if abs(got + want) < 1e-9 and abs(want) > 1e-9:
             raise ExerciseError(f"{what}: mean(a) - mean(b), in that order")
-        if abs(got - float((x.mean() - y.mean()) / np.sqrt(x.var() / x.size + y.var() / y.size))) < 1e-9:
+        if abs(got - float((x.mean() - y.mean()) / np.sqrt(x.var() / na + y.var() / nb))) < 1e-9:
             raise ExerciseError(f"{what}: use the sample variances (ddof = 1)")
+        if abs(got - float((x.mean() - y.mean()) / np.sqrt((x.var(ddof=1) + y.var(ddof=1)) / 2 * (1 / na + 1 / nb)))) < 1e-9 \
+                and na != nb:
+            raise ExerciseError(f"{what}: that is Student's pooled t; Welch's keeps the two variances apart: var(a) / n_a + var(b) / n_b")
         if abs(got - want) > 1e-9:
             raise ExerciseError(f"{what}: (mean(a) - mean(b)) / sqrt(var(a) / n_a + var(b) / n_b), var with ddof = 1")
     _ok(what)
 
 
 # -- notebook 10 ---------------------------------------------------------------------------------
-def check_integer_decay(fn) -> None:
+def check_integer_decay(fn, seed: int = 0) -> None:
     """``fn(x, d) -> x (4096 - d) / 4096`` by multiply and right shift, truncating toward zero
     (Loihi's 12-bit decay), on an int64 array."""
     what = "integer_decay"
-    x = np.array([7, -7, 5, -5, 1, -1, 0, 4095, -4095, 123456, -98765], dtype=np.int64)
-    for d in (2048, 1024, 0, 4096, 1):
+    rng = _rng(seed, 21)
+    x = np.concatenate([[7, -7, 5, -5, 1, -1, 0, 4095, -4095], rng.integers(-200_000, 200_000, size=8)]).astype(np.int64)
+    for d in (2048, 1024, 0, 4096, 1, int(rng.integers(2, 4095))):
         got = np.asarray(_call(fn, x.copy(), d, what=what))
         want = reference_integer_decay(x, d)
         if not np.array_equal(got, want):
             floor = (x * (4096 - d)) >> 12
             if np.array_equal(got, floor):
-                raise ExerciseError(f"{what}: a right shift of a negative number rounds down (-7 -> -6 at d = 2048); "
-                                    "Loihi truncates toward zero: shift |x (4096 - d)| and restore the sign")
+                i = int(np.flatnonzero(floor != want)[0])
+                raise ExerciseError(f"{what}: a right shift of a negative number rounds down (x = {x[i]}, d = {d}: the "
+                                    f"shift gives {floor[i]}, Loihi {want[i]}); Loihi truncates toward zero: shift "
+                                    "|x (4096 - d)| and restore the sign")
             raise ExerciseError(f"{what}: sign(y) (|y| >> 12) with y = x (4096 - d), for d = {d}")
     _ok(what)
 
 
-def check_weight_mapping(fn) -> None:
+def check_weight_mapping(fn, seed: int = 0) -> None:
     """``fn(W, b, v_th) -> (W_q, b_q, threshold)``: the reference mapping, scale = 255 / max(|W|, |b|)."""
     what = "weight_mapping"
-    W = np.array([[0.3, -0.15], [0.05, -0.299]])
-    b = np.array([0.1, -0.02])
-    want = map_layer(W, b, 0.5)
-    Wq, bq, thr = (np.asarray(v) for v in _call(fn, W.copy(), b.copy(), 0.5, what=what, returns="(W_q, b_q, threshold)"))
-    if np.array_equal(Wq, np.round(W * want.scale)) and not np.array_equal(Wq, want.weight):
-        raise ExerciseError(f"{what}: truncate toward zero (np.trunc), do not round: -127.5 becomes -127")
-    if not np.array_equal(Wq, want.weight) or not np.array_equal(bq, want.bias):
-        raise ExerciseError(f"{what}: scale = 255 / max(|W|, |b|); W_q = trunc(clip(W scale, -255, 255)), b_q likewise")
-    if float(thr) != want.threshold:
-        raise ExerciseError(f"{what}: the threshold is trunc(V_th scale) = {int(want.threshold)} here")
+    rng = _rng(seed, 22)
+    cases = [(np.array([[0.3, -0.15], [0.05, -0.299]]), np.array([0.1, -0.02]), 0.5)]
+    n_out, n_in = (int(k) for k in rng.integers(2, 7, size=2))
+    cases.append((rng.normal(0, 0.2, (n_out, n_in)), rng.normal(0, 0.1, n_out), float(rng.uniform(0.2, 1.5))))
+    for W, b, v_th in cases:
+        want = map_layer(W, b, v_th)
+        Wq, bq, thr = (np.asarray(v) for v in _call(fn, W.copy(), b.copy(), v_th, what=what, returns="(W_q, b_q, threshold)"))
+        if np.array_equal(Wq, np.round(W * want.scale)) and not np.array_equal(Wq, want.weight):
+            raise ExerciseError(f"{what}: truncate toward zero (np.trunc), do not round: -127.5 becomes -127")
+        if not np.array_equal(Wq, want.weight) or not np.array_equal(bq, want.bias):
+            raise ExerciseError(f"{what}: scale = 255 / max(|W|, |b|); W_q = trunc(clip(W scale, -255, 255)), b_q likewise")
+        if float(thr) == float(np.trunc(0.5 * want.scale)) and v_th != 0.5:
+            raise ExerciseError(f"{what}: v_th is fixed at 0.5 in your function; use the argument v_th")
+        if float(thr) != want.threshold:
+            raise ExerciseError(f"{what}: the threshold is trunc(V_th scale) = {int(want.threshold)} here")
     _ok(what)
 
 
 # -- notebook 11 ---------------------------------------------------------------------------------
-def check_synaptic_ops(fn) -> None:
+def check_synaptic_ops(fn, seed: int = 0) -> None:
     """``fn(spikes, W) -> int``: synaptic operations of a spike raster (T, N_in) through integer
     weights W (N_out, N_in): every spike times the synapses it reaches with a non-zero weight."""
     what = "synaptic_ops"
-    rng = np.random.default_rng(11)
-    spikes = (rng.random((5, 6)) < 0.4).astype(float)
-    W = rng.integers(-3, 4, size=(4, 6))
-    W[:, 2] = 0  # an input whose synapses all quantised to zero
+    rng = _rng(seed, 23)
+    T, n_in, n_out = (int(k) for k in rng.integers(3, 10, size=3))
+    spikes = (rng.random((T, n_in)) < 0.4).astype(float)
+    W = rng.integers(-3, 4, size=(n_out, n_in))
+    W[:, 0] = 0  # an input whose synapses all quantised to zero
+    spikes[:, 0] = 1.0
     want = int(spikes.sum(0) @ np.count_nonzero(W, axis=0))
     got = _call(fn, spikes.copy(), W.copy(), what=what)
     if int(got) == int(spikes.sum() * W.shape[0]) and int(got) != want:
@@ -515,11 +626,16 @@ def check_synaptic_ops(fn) -> None:
         raise ExerciseError(f"{what}: sum over spikes of the number of non-zero weights in that input's column")
     _ok(what)
 
-def check_compartment_updates(fn) -> None:
+
+def check_compartment_updates(fn, seed: int = 0) -> None:
     """``fn(n_in, sizes, T) -> int``: compartment updates of one pipelined Loihi inference: every
     compartment (n_in relays, one bias neuron per layer, every LIF neuron) at each of T + K chip steps."""
     what = "compartment_updates"
-    for n_in, sizes, T in ((170, (256, 256, 60), 5), (10, (3, 10), 5), (40, (64, 10), 8)):
+    rng = _rng(seed, 24)
+    cases = [(170, (256, 256, 60), 5),
+             (int(rng.integers(5, 200)), tuple(int(k) for k in rng.integers(2, 300, size=int(rng.integers(2, 5)))),
+              int(rng.integers(1, 20)))]
+    for n_in, sizes, T in cases:
         K = len(sizes)
         want = (T + K) * (n_in + K + sum(sizes))
         got = int(_call(fn, n_in, tuple(sizes), T, what=what))
@@ -530,7 +646,6 @@ def check_compartment_updates(fn) -> None:
         if got != want:
             raise ExerciseError(f"{what}: (T + K) x (n_in + K + sum(sizes)), K = number of layers")
     _ok(what)
-
 
 
 CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count,
@@ -547,16 +662,14 @@ CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count
             "12.welch_t": check_welch_t}
 
 
-def exercise(name: str, fn, smoke: bool = False) -> bool:
-    """Check the student's ``fn`` for exercise ``name``. In smoke mode (the tests and CI) the
-    reference solution is checked instead and any failure raises; otherwise a wrong or unfinished
-    function prints its one-sentence diagnosis, so that the rest of the notebook still runs."""
-    check = CHECKERS[name]
-    if smoke:
-        check(solution(name))
-        return True
+def exercise(name: str, fn, seed: int = 0) -> bool:
+    """Check the student's ``fn`` for exercise ``name`` (in every mode: smoke runs included) on
+    the cases of ``seed``. A wrong or unfinished function prints its one-sentence diagnosis and
+    returns False, so that the rest of the notebook still runs."""
+    if name not in CHECKERS:
+        raise ExerciseError(f"no exercise is called {name!r}; the exercises are {', '.join(sorted(CHECKERS))}")
     try:
-        check(fn)
+        CHECKERS[name](fn, seed)
         return True
     except ExerciseError as err:
         print(f"Not yet: {err}")

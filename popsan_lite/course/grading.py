@@ -1,0 +1,229 @@
+"""Grading submitted notebooks: each student's own functions, on cases the student never ran.
+
+A notebook's exercise is a code cell tagged ``exercise`` (the starter: ``def name(...)`` that
+raises ``NotImplementedError``) and a later ``exercise("NN.name", name)`` call that checks it on
+the cases of seed 0. The grader reads a submitted notebook without running it: it executes the
+notebook's import cells and its ``exercise`` cells, in a fresh Python process per notebook (a
+submission that loops forever or crashes costs its own points only), and hands each function to
+its checker (``course/exercises.py``) with the lecturer's seed, so the cases are others than
+the ones in the student's copy and random over every argument. One point per exercise: the
+checker's verdict, with its one-sentence diagnosis as the feedback.
+
+``hand_in(nb, sources)`` puts code into a notebook's exercise cells as a student would: the tests
+hand in the reference solutions this way (``solution_source``), and nothing ever checks a
+solution in place of the student's function.
+
+The student's code runs with the grader's rights: grade on a machine (or in a container) meant
+for running untrusted code, as with any autograder.
+"""
+from __future__ import annotations
+
+import ast
+import csv
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import nbformat
+
+from ..rl.config import UsageError
+from .exercises import CHECKERS, ExerciseError
+from .paths import SOLUTIONS
+
+EXERCISE_TAG = "exercise"
+CHECK_CALL = re.compile(r"""exercise\(\s*["'](\d\d)\.(\w+)["']""")
+TIMEOUT = 120  # seconds per submitted notebook
+
+
+class GradingError(UsageError):
+    """A mistake in what the grader was asked to grade; the command line prints it as one sentence."""
+
+
+def exercise_names(nb) -> dict[str, str]:
+    """{function name: exercise name} of the exercises a notebook checks (``"lif_step": "01.lif_step"``)."""
+    names = {}
+    for cell in nb.cells:
+        if cell.cell_type == "code":
+            for number, func in CHECK_CALL.findall(cell.source):
+                names[func] = f"{number}.{func}"
+    return names
+
+
+def _defined(source: str) -> list[str]:
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return []
+    return [node.name for node in tree.body if isinstance(node, ast.FunctionDef)]
+
+
+def exercise_cells(nb) -> dict[str, int]:
+    """{exercise name: index of its tagged cell} (the cell that defines the exercise's function)."""
+    names, cells = exercise_names(nb), {}
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type == "code" and EXERCISE_TAG in cell.metadata.get("tags", []):
+            for func in _defined(cell.source) or re.findall(r"^def (\w+)", cell.source, re.M):
+                if func in names:
+                    cells[names[func]] = i
+    return cells
+
+
+def solution_source(name: str) -> str:
+    """The reference solution of exercise ``name`` as a student would hand it in: the imports and
+    constants of its module in ``notebooks/solutions/`` and the function's source."""
+    number, func = name.split(".")
+    text = (SOLUTIONS / f"nb{number}.py").read_text()
+    tree = ast.parse(text)
+    setup = [ast.get_source_segment(text, n) for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom, ast.Assign))]
+    body = next(ast.get_source_segment(text, n) for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == func)
+    return "\n".join([*setup, "", "", body]) + "\n"
+
+
+def hand_in(nb, sources: dict[str, str]):
+    """A copy of ``nb`` with the exercise cells of ``sources`` ({exercise name: code}) replaced."""
+    nb = nbformat.from_dict(json.loads(json.dumps(nb)))
+    cells = exercise_cells(nb)
+    for name, code in sources.items():
+        if name not in cells:
+            raise GradingError(f"the notebook has no exercise cell for {name}")
+        nb.cells[cells[name]].source = code
+    return nb
+
+
+def _literal(node) -> bool:
+    try:
+        ast.literal_eval(node)
+        return True
+    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+        return False
+
+
+def _setup_only(source: str) -> bool:
+    """A cell that only imports, defines functions or assigns literal constants (``D_C = 0.5``):
+    safe and quick to run, unlike a cell that trains."""
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return False
+    ok = lambda n: (isinstance(n, (ast.Import, ast.ImportFrom, ast.FunctionDef))
+                    or (isinstance(n, ast.Assign) and _literal(n.value)))
+    return bool(tree.body) and all(ok(n) for n in tree.body)
+
+
+def check_notebook(nb, seed: int) -> dict[str, tuple[int, str]]:
+    """{exercise name: (points, feedback)} for one notebook, in this process (``grade_notebook``
+    runs it in a child process)."""
+    import contextlib
+    import io
+
+    cells = exercise_cells(nb)
+    namespace: dict = {"__name__": "__submission__"}
+    results = {}
+    exercise_at = set(cells.values())
+    for i, cell in enumerate(nb.cells):  # in notebook order: its imports, constants and helpers, then the exercises
+        if cell.cell_type != "code" or i in exercise_at or not _setup_only(cell.source):
+            continue
+        with contextlib.suppress(Exception):
+            exec(compile(cell.source, f"<cell {i}>", "exec"), namespace)
+    for name, index in sorted(cells.items(), key=lambda item: item[1]):  # one exercise may call an earlier one
+        try:
+            exec(compile(nb.cells[index].source, f"<{name}>", "exec"), namespace)
+        except Exception as exc:  # the cell itself does not run
+            results[name] = (0, f"the cell defining it raised {type(exc).__name__}: {exc}")
+    for name in sorted(cells):
+        if name in results:
+            continue
+        fn = namespace.get(name.split(".")[1])
+        if not callable(fn):
+            results[name] = (0, f"the exercise cell no longer defines {name.split('.')[1]}")
+            continue
+        out = io.StringIO()
+        try:
+            with contextlib.redirect_stdout(out):
+                CHECKERS[name](fn, seed)
+            results[name] = (1, "correct")
+        except ExerciseError as err:
+            results[name] = (0, str(err))
+        except Exception as exc:  # a checker never raises anything else on a student's function
+            results[name] = (0, f"{type(exc).__name__}: {exc}")
+    for name in exercise_names(nb).values():
+        results.setdefault(name, (0, "no exercise cell for it (the cell tagged 'exercise' was removed or untagged)"))
+    return results
+
+
+def grade_notebook(path: Path, seed: int, timeout: float = TIMEOUT) -> dict[str, tuple[int, str]]:
+    """``check_notebook`` of one submitted notebook in a fresh Python process with a time limit."""
+    try:
+        nb = nbformat.read(path, as_version=4)
+    except Exception:
+        return {"?": (0, f"{path.name} is not a readable notebook")}
+    names = sorted(exercise_names(nb).values())
+    env = {**os.environ, "POPSAN_SMOKE": "1", "PYTHONHASHSEED": "0"}
+    try:
+        proc = subprocess.run([sys.executable, "-m", "popsan_lite.course.grading", str(path), str(seed)],
+                              capture_output=True, text=True, timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        return {n: (0, f"the notebook's exercises ran longer than {timeout:.0f} s") for n in names}
+    if proc.returncode != 0 or not proc.stdout.strip():
+        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        return {n: (0, f"grading the notebook failed: {last}") for n in names}
+    return {k: tuple(v) for k, v in json.loads(proc.stdout.strip().splitlines()[-1]).items()}
+
+
+def grade_folder(folder, seed: int, out: Path | None = None, timeout: float = TIMEOUT) -> dict:
+    """Grade ``folder/<student>/*.ipynb`` (one folder per student, as nbgrader's ``submitted/``).
+
+    Writes ``grades.csv`` (one row per student: a point per exercise and the total) and
+    ``feedback.csv`` (student, exercise, points, the checker's sentence) into ``out`` (default:
+    ``folder``) and returns {"exercises", "students": {student: {exercise: (points, feedback)}}}.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise GradingError(f"{folder} is not a folder; pass the folder that holds one folder of notebooks per student")
+    students = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+    if not students:
+        raise GradingError(f"{folder} holds no student folders; put each student's notebooks in {folder}/<student>/")
+    grades = {}
+    for student in students:
+        marks = {}
+        for nb_path in sorted(student.glob("*.ipynb")):
+            marks.update(grade_notebook(nb_path, seed, timeout))
+        grades[student.name] = marks
+    exercises = sorted({name for marks in grades.values() for name in marks if name != "?"})
+    for marks in grades.values():
+        for name in exercises:
+            marks.setdefault(name, (0, "not submitted"))
+    out = Path(out) if out is not None else folder
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "grades.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["student", *exercises, "total", "out_of"])
+        for student, marks in grades.items():
+            w.writerow([student, *(marks[n][0] for n in exercises), sum(marks[n][0] for n in exercises), len(exercises)])
+    with open(out / "feedback.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["student", "exercise", "points", "feedback"])
+        for student, marks in grades.items():
+            for name in sorted(marks):
+                w.writerow([student, name, *marks[name]])
+    return {"exercises": exercises, "students": grades, "grades": str(out / "grades.csv"),
+            "feedback": str(out / "feedback.csv")}
+
+
+def format_table(result: dict) -> str:
+    """The grade table as text: one row per student, one column per exercise, then the total."""
+    names = result["exercises"]
+    head = ["student", *names, "total"]
+    rows = [[student, *(str(marks[n][0]) for n in names), f"{sum(marks[n][0] for n in names)}/{len(names)}"]
+            for student, marks in result["students"].items()]
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in [head, *rows])
+
+
+if __name__ == "__main__":  # the child process of grade_notebook: one notebook, JSON on stdout
+    notebook, grading_seed = Path(sys.argv[1]), int(sys.argv[2])
+    marks = check_notebook(nbformat.read(notebook, as_version=4), grading_seed)
+    print(json.dumps(marks))
