@@ -34,7 +34,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..snn.networks import QCritic, check_obs, mlp
+from ..snn.networks import QCritic, check_obs, mlp, relu_activations
 from .agent import Agent, adam, gaussian_log_prob, make_actor, polyak_update
 from .config import SPIKING
 
@@ -77,12 +77,7 @@ class SquashedGaussianActor(nn.Module):
         """The post-ReLU activity of every hidden layer of the mean's network (``snn/monitor.py``)."""
         if self.separate_log_std:
             return self.mean_net.activations(s)
-        h, acts = check_obs(s, self.obs_dim, "SAC actor"), []
-        for module in self.trunk:
-            h = module(h)
-            if isinstance(module, nn.ReLU):
-                acts.append(h)
-        return acts
+        return relu_activations(self.trunk, check_obs(s, self.obs_dim, "SAC actor"))
 
     @property
     def out_activation(self) -> str:

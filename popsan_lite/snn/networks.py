@@ -150,6 +150,16 @@ def mlp(sizes, activation=nn.ReLU, out_activation=None) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def relu_activations(net: nn.Sequential, x: torch.Tensor) -> list[torch.Tensor]:
+    """The output of every ``nn.ReLU`` of ``net`` on ``x`` (the monitor's view of a deep network)."""
+    acts = []
+    for module in net:
+        x = module(x)
+        if isinstance(module, nn.ReLU):
+            acts.append(x)
+    return acts
+
+
 class MLPActor(nn.Module):
     """Deep actor (256, relu, 256, relu, tanh) * act_limit (supplementary Sec. 2)."""
 
@@ -162,12 +172,7 @@ class MLPActor(nn.Module):
 
     def activations(self, obs: torch.Tensor) -> list[torch.Tensor]:
         """The post-ReLU activity of every hidden layer."""
-        h, acts = check_obs(obs, self.obs_dim, "MLPActor"), []
-        for module in self.net:
-            h = module(h)
-            if isinstance(module, nn.ReLU):
-                acts.append(h)
-        return acts
+        return relu_activations(self.net, check_obs(obs, self.obs_dim, "MLPActor"))
 
     def pre_output(self, obs: torch.Tensor) -> torch.Tensor:
         """The last layer's output a, before ``act_limit * tanh``."""
