@@ -338,10 +338,15 @@ def _site(p, argv):
     p.add_argument("--executed", default=None, help="a folder of already executed notebooks to render instead")
     p.add_argument("--instructor", action="store_true",
                    help="the instructor's site: adds the reference solutions (the default, the student site, has none)")
+    p.add_argument("--repository", default=None,
+                   help="the GitHub address holding the notebooks (https://github.com/OWNER/REPO): adds an "
+                        "'open in Colab' button to every notebook page")
+    p.add_argument("--branch", default="main", help="the branch the Colab buttons open (default: main)")
 
     def run(args):
         from .course.site import build_site
-        return build_site(args.out, args.smoke, args.executed, instructor=args.instructor)
+        return build_site(args.out, args.smoke, args.executed, instructor=args.instructor,
+                          repository=args.repository, branch=args.branch)
     return run
 
 

@@ -62,6 +62,8 @@ def test_no_dynamic_import_of_the_package():
 
 
 def test_ruff_finds_nothing():
-    done = subprocess.run([tool("ruff"), "check", "popsan_lite", "tests"], cwd=REPO, capture_output=True, text=True,
+    # the package, the tests and the Python files beside the notebooks (site, instructor pack, solutions)
+    done = subprocess.run([tool("ruff"), "check", "popsan_lite", "tests", "notebooks/site", "notebooks/instructor",
+                           "notebooks/solutions"], cwd=REPO, capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stdout[-3000:]

@@ -78,3 +78,18 @@ def test_the_number_check_catches_a_wrong_number():
     assert numbers_out_of_range("main eq. 9, supplementary eq. 3, Table 3, Fig. 6, Algorithm 2, eqs. 6-12") == \
         ["main eq. 9", "supplementary eq. 3", "Table 3", "Fig. 6", "Algorithm 2", "eqs. 6-12"]
     assert numbers_out_of_range("main eq. 3, supplementary eqs. 6-10, Table 1, Figs. 3-5, Fig. 5b, Algorithm 1") == []
+
+
+def test_every_image_and_file_the_readme_links_exists_and_its_figure_is_drawn_by_its_script(tmp_path):
+    """The README's relative links (the notebooks' table, the figure) point at files of the repository,
+    and the figure is what ``notebooks/site/make_figure.py`` draws from the shipped HalfCheetah PopSAN."""
+    readme = (REPO / "README.md").read_text()
+    links = re.findall(r"\]\(((?!https?:|#)[^)\s]+)\)", readme)
+    assert "notebooks/figures/popsan.png" in links and "notebooks/01_lif_neuron.ipynb" in links
+    assert [link for link in links if not (REPO / link).exists()] == []
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("make_figure", REPO / "notebooks" / "site" / "make_figure.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = module.main(tmp_path / "popsan.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000

@@ -1,6 +1,8 @@
 """The course site builds at smoke budgets and a real headless browser (Debian's chromium with
-its driver) opens every page: no error output, every image loads, maths is typeset, internal
-links resolve, no resource fails to load. Screenshots of two pages are kept in
+its driver) opens every page in a laptop-sized window (1366 x 768): no error output, every image
+loads, maths is typeset, internal links resolve, no resource fails to load, nothing scrolls
+sideways; every notebook page has its download and "open in Colab" buttons, the home page links
+every notebook and shows its figure, and a Markdown table a notebook displays is a table. Screenshots of two pages are kept in
 ``notebooks/_build/screenshots/`` (or ``$POPSAN_ARTIFACTS``). Skips where the site extra or the
 browser is absent."""
 import functools
@@ -20,6 +22,7 @@ webdriver = pytest.importorskip("selenium.webdriver")
 
 CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 REPO = Path(__file__).resolve().parent.parent
+REPOSITORY = "https://github.com/example/popsan_lite"  # any GitHub address: the Colab links are built from it
 ARTIFACTS = Path(os.environ.get("POPSAN_ARTIFACTS", REPO / "notebooks" / "_build" / "screenshots"))
 
 
@@ -32,7 +35,7 @@ def site(tmp_path_factory):
     executed = tmp_path_factory.getbasetemp() / "executed_notebooks"  # written by test_notebooks, when it ran
     have = executed.is_dir() and len(list(executed.glob("*.ipynb"))) == len(list((REPO / "notebooks").glob("[0-9][0-9]_*.ipynb")))
     out = tmp_path_factory.mktemp("site")
-    info = build_site(out, smoke=True, executed=executed if have else None)
+    info = build_site(out, smoke=True, executed=executed if have else None, repository=REPOSITORY)
     return out, info
 
 
@@ -54,7 +57,7 @@ def browser(site):
     opts.binary_location = CHROMIUM
     for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--window-size=1200,1600"):
+                 "--window-size=1366,768"):
         opts.add_argument(flag)
     opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     driver = webdriver.Chrome(service=Service(DRIVER), options=opts)
@@ -137,7 +140,18 @@ def test_every_page_in_a_real_browser(site, browser):
               typeset: document.querySelectorAll('.MathJax, .MathJax_Display, .MathJax_CHTML').length,
               raw_tex: [...document.querySelectorAll('.MathJax_Error, .MathJax_Preview')].filter(e => e.textContent.trim()).length,
               links: [...document.querySelectorAll('a[href]')].map(a => a.href),
+              // what scrolls sideways in a laptop-width window: the page, or a code block, output, table or figure
+              page_width: [document.documentElement.scrollWidth, document.documentElement.clientWidth],
+              sideways: [...document.querySelectorAll('pre, div.cell_output, div.highlight, table, img, div.math')]
+                .filter(e => e.scrollWidth > e.clientWidth + 1
+                             || e.getBoundingClientRect().right > document.documentElement.clientWidth + 1)
+                .map(e => e.tagName.toLowerCase() + '.' + e.className.split(' ')[0] + ' ' + e.scrollWidth + 'px > '
+                          + e.clientWidth + 'px'),
             };""")
+        if state["page_width"][0] > state["page_width"][1]:
+            problems.append(f"{page}: the page scrolls sideways ({state['page_width']})")
+        if state["sideways"]:
+            problems.append(f"{page}: {len(state['sideways'])} elements scroll sideways: {state['sideways'][:3]}")
         if state["broken"]:
             problems.append(f"{page}: images that did not load: {state['broken'][:3]}")
         if state["tracebacks"]:
@@ -166,3 +180,33 @@ def test_every_page_in_a_real_browser(site, browser):
     assert not problems, "\n".join(problems)
     assert checked_math >= 5  # the notebooks' maths was found and typeset
     assert (ARTIFACTS / "index.png").exists() and (ARTIFACTS / "notebooks__02_surrogate_gradients_and_bptt.png").exists()
+
+
+def test_notebook_pages_have_download_and_colab_buttons_and_the_home_page_links_them(site):
+    """Every notebook page: a download button for its notebook and an "open in Colab" link to the same
+    notebook in the repository (Colab itself cannot be reached from here: the address is checked, not
+    opened). The home page: every notebook's name links its page, and the figure is there. Notebook
+    12's results table is rendered as an HTML table, not printed as Markdown."""
+    root, _ = site
+    index = (root / "index.html").read_text()
+    assert 'src="_images/popsan.png"' in index  # the figure (its loading is checked in the browser test)
+    for nb in sorted((REPO / "notebooks").glob("[0-9][0-9]_*.ipynb")):
+        html = (root / "notebooks" / f"{nb.stem}.html").read_text()
+        colab = f"https://colab.research.google.com/github/example/popsan_lite/blob/main/notebooks/{nb.name}"
+        assert f'href="{colab}"' in html, nb.stem
+        assert "btn-download-source-button" in html and f'href="../_sources/notebooks/{nb.name}"' in html, nb.stem
+        assert (root / "_sources" / "notebooks" / nb.name).exists()
+        assert f'href="notebooks/{nb.stem}.html"' in index, nb.stem  # the README's table links it
+    nb12 = (root / "notebooks" / "12_reproduction_at_scale.html").read_text()
+    assert "| TD3 PopSAN" not in nb12, "the results table is printed as raw Markdown"
+    assert "<td><p>TD3 PopSAN</p></td>" in nb12  # a table cell of the rendered table
+
+
+def test_a_repository_that_is_not_on_github_is_one_sentence():
+    from popsan_lite.course.site import check_repository
+    from popsan_lite.rl.config import UsageError
+
+    assert check_repository(None) == "" and check_repository("https://github.com/a/b/") == "https://github.com/a/b"
+    for bad in ("https://gitlab.com/a/b", "github.com/a/b", "https://github.com/a"):
+        with pytest.raises(UsageError, match="must be a GitHub address https://github.com/OWNER/REPO"):
+            check_repository(bad)

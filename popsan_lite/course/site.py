@@ -7,7 +7,9 @@ at smoke budgets, ``--smoke``: a few minutes instead of about 25), the course gu
 folder there: its ``README.md``, with the figures beside it). The student site, the default,
 holds no solution; ``--instructor`` builds the instructor's site, which adds a page of reference
 solutions per notebook (``notebooks/solutions/``) and the instructor pack (``notebooks/instructor/``). Its Sphinx
-configuration lives in ``notebooks/site/``; maths is typeset by a MathJax 2 copy served with the
+configuration lives in ``notebooks/site/``: sphinx-book-theme, a download button on every notebook page and,
+with ``--repository https://github.com/OWNER/REPO``, an "open in Colab" button (Colab opens a notebook from
+GitHub, so without the repository's address there is none). Maths is typeset by a MathJax 2 copy served with the
 site, so reading it needs no network. The notebooks are executed here (nbclient, a fresh kernel
 each, in a scratch folder), or taken already executed from ``--executed DIR``; Sphinx then only
 renders them.
@@ -61,10 +63,13 @@ def stage(src: Path, executed: Path, instructor: bool = False) -> None:
         raise UsageError('the site needs the site extra (Sphinx, myst-nb, a local MathJax); install it with '
                          'pip install "popsan_lite[site]"') from None
     shutil.copy(NOTEBOOKS / "site" / "conf.py", src / "conf.py")
+    (src / "_static").mkdir(parents=True, exist_ok=True)
+    shutil.copy(NOTEBOOKS / "site" / "course.css", src / "_static" / "course.css")
     index = (NOTEBOOKS / "site" / "index.md").read_text()
     shutil.copy(README, src / "README.md")
     shutil.copy(NOTEBOOKS / "course.md", src / "course.md")
     (src / "notebooks").mkdir()
+    shutil.copytree(NOTEBOOKS / "figures", src / "notebooks" / "figures")  # the README's figure
     for nb in sorted(executed.glob("[0-9][0-9]_*.ipynb")):
         shutil.copy(nb, src / "notebooks" / nb.name)
     if instructor:  # the student site holds no solution and no instructor pack
@@ -119,9 +124,22 @@ def write_solution_pages(dest: Path) -> list[str]:
     return entries
 
 
-def build_site(out, smoke: bool = False, executed=None, timeout: int = 1800, instructor: bool = False) -> dict:
+def check_repository(url: str | None) -> str:
+    """The GitHub address the Colab buttons open notebooks from (``https://github.com/OWNER/REPO``), or ""."""
+    if not url:
+        return ""
+    parts = url.rstrip("/").split("/")
+    if not (url.startswith("https://github.com/") and len(parts) == 5 and all(parts[3:])):
+        raise UsageError(f"--repository must be a GitHub address https://github.com/OWNER/REPO (Colab opens notebooks "
+                         f"from GitHub), got {url!r}")
+    return url.rstrip("/")
+
+
+def build_site(out, smoke: bool = False, executed=None, timeout: int = 1800, instructor: bool = False,
+               repository: str | None = None, branch: str = "main") -> dict:
     """Execute (or reuse) the notebooks and render the site into ``out`` (the student site, or with
-    ``instructor`` the instructor's, with the solutions); returns timings."""
+    ``instructor`` the instructor's, with the solutions); ``repository`` (a GitHub address) and
+    ``branch`` give each notebook page its "open in Colab" button. Returns timings."""
     try:
         import myst_nb  # noqa: F401
         import sphinx  # noqa: F401
@@ -129,6 +147,7 @@ def build_site(out, smoke: bool = False, executed=None, timeout: int = 1800, ins
         raise UsageError('the site needs Sphinx and myst-nb, which are not installed; install them with '
                          'pip install "popsan_lite[site]"') from None
     out = Path(out)
+    repository = check_repository(repository)
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -143,10 +162,13 @@ def build_site(out, smoke: bool = False, executed=None, timeout: int = 1800, ins
         executed_seconds = time.perf_counter() - start
         (tmp / "src").mkdir()
         stage(tmp / "src", executed, instructor)
+        env = {**os.environ, "POPSAN_SITE_REPOSITORY": repository, "POPSAN_SITE_BRANCH": branch}
         proc = subprocess.run([sys.executable, "-m", "sphinx", "-b", "html", "-q", str(tmp / "src"), str(out)],
-                              capture_output=True, text=True)
+                              capture_output=True, text=True, env=env)
         if proc.returncode != 0:
             raise UsageError(f"sphinx-build failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode}")
-    return {"out": str(out), "index": str(out / "index.html"), "smoke": smoke, "instructor": instructor, "notebook_seconds": times,
+    return {"out": str(out), "index": str(out / "index.html"), "smoke": smoke, "instructor": instructor,
+            "colab": (f"open-in-Colab buttons open {repository} at {branch}" if repository else
+                      "no open-in-Colab buttons: give --repository https://github.com/OWNER/REPO"), "notebook_seconds": times,
             "execute_seconds": round(executed_seconds, 1), "total_seconds": round(time.perf_counter() - start, 1),
             "warnings": [w for w in proc.stderr.splitlines() if "WARNING" in w]}
