@@ -31,6 +31,54 @@ def test_the_key_holds_the_numbers_worked_out_by_hand():
     assert "reaches 1: 6 operations" in key and "Holm: 0.03, 0.06, 0.06; only the first survives" in key
 
 
+NUMBER = re.compile(r"-?\d[\d,]*(?:\.\d+)?")
+
+
+def same_up_to_the_last_digit(committed: str, fresh: str) -> list[str]:
+    """Where two texts differ: the words must be equal, and each number equal up to one unit of its last
+    printed digit (a key computed with floating point may round the other way on another CPU's kernels)."""
+    words_a, words_b = NUMBER.split(committed), NUMBER.split(fresh)
+    nums_a, nums_b = NUMBER.findall(committed), NUMBER.findall(fresh)
+    if words_a != words_b or len(nums_a) != len(nums_b):
+        diff = next(i for i, (x, y) in enumerate(zip(committed, fresh)) if x != y) if committed != fresh else 0
+        return [f"the text differs near: {committed[max(0, diff - 80):diff + 80]!r}"]
+    problems = []
+    for a, b in zip(nums_a, nums_b):
+        places = len(a.split(".")[1]) if "." in a else 0
+        if abs(float(a.replace(",", "")) - float(b.replace(",", ""))) > 1.01 * 10 ** -places:
+            problems.append(f"{a} is now {b}")
+    return problems
+
+
+def test_the_think_key_is_what_the_library_computes_and_answers_every_question():
+    """think_key.md regenerates (up to the last printed digit), and it holds every notebook's Think!
+    questions, verbatim and in order, each with one answer: 48 in all."""
+    module = load("think_key")
+    fresh = module.key()
+    assert same_up_to_the_last_digit((PACK / "think_key.md").read_text(), fresh) == []
+    asked = {nb.name[:2]: module.questions(nb) for nb in sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))}
+    assert sum(map(len, asked.values())) == 48 and all(len(q) == 4 for q in asked.values())
+    for qs in asked.values():
+        for q in qs:
+            assert f"*{q}*" in fresh, q[:60]
+
+
+def test_the_think_key_comparison_fails_a_changed_number_or_word():
+    assert same_up_to_the_last_digit("rate 0.1429 at T = 5", "rate 0.1430 at T = 5") == []  # last digit
+    assert same_up_to_the_last_digit("rate 0.1429 at T = 5", "rate 0.1432 at T = 5") == ["0.1429 is now 0.1432"]
+    assert same_up_to_the_last_digit("p = 0.407: not detected", "p = 0.407: detected")
+    assert same_up_to_the_last_digit("1,670.94 uJ", "1,670.95 uJ") == []
+
+
+def test_the_key_answers_with_the_numbers_worked_out_by_hand():
+    key = (PACK / "think_key.md").read_text()
+    assert "V_th / 5.277344 = 0.0947" in key  # notebook 01, question 2: 0.5 / 5.27734375
+    assert "I > 1/7 = 0.1429" in key and "from I = 0.1429 to I = 0.2500" in key  # question 3's plateau
+    assert "9,792,000 per step, above the 24-bit limit 8,388,607" in key  # 600 x 255 x 2^6 > 2^23 - 1
+    assert "-7, -3, -1, 1, 3, 7 -> -3, -1, 0, 0, 1, 3" in key  # truncation toward zero at d = 2048
+    assert "is -inf" in key and "-38.6137" in key  # 2 (log 2 - 20 - softplus(-40))
+
+
 def test_labs_md_is_generated_from_the_plan_and_the_measured_times():
     assert (PACK / "labs.md").read_text() == load("make_labs").labs_md()
 

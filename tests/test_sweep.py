@@ -68,6 +68,18 @@ def test_dry_run_prices_the_paper_grid(tmp_path, capsys):
     assert main(["sweep", "--list"]) == 0 and "table1_td3" in capsys.readouterr().out
 
 
+def test_the_price_of_a_spiking_run_grows_with_its_timesteps(tmp_path):
+    """A RateSAN at T = 25 costs (0.68 + 0.32 x 5) = 2.28 times its T = 5 run (the measured share of a step
+    that does not grow with T); a deep actor's price has no T."""
+    spec = tmp_path / "fig4.toml"
+    spec.write_text('[shared]\nalgo = "td3"\nenv = "Hopper-v5"\nsteps = 1_000_000\n\n[[row]]\nname = "RateSAN"\n'
+                    'actor = "ratesan"\ntimesteps = [5, 25]\n\n[[row]]\nname = "deep"\nactor = "mlp"\n')
+    rows = {r["run"]: r["cpu_hours_left"] for r in sweep.dry_run(sweep.load_spec(spec), tmp_path / "out")["list"]}
+    five, twenty_five = rows["ratesan/hopper-v5/timesteps=5/seed0"], rows["ratesan/hopper-v5/timesteps=25/seed0"]
+    assert twenty_five / five == pytest.approx(0.68 + 0.32 * 5, rel=0.01)
+    assert rows["deep/hopper-v5/seed0"] == pytest.approx(1_000_000 / 250 / 3600, abs=0.01)
+
+
 def test_local_sweep_writes_runs_posts_and_report_and_reruns_as_a_no_op(reference):
     for name in SMOKE_RUNS:
         assert [int(r[0]) for r in progress(reference, name)[1:]] == [150, 300]

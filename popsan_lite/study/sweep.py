@@ -77,6 +77,11 @@ PROG = [sys.executable, "-m", "popsan_lite"]
 # counts environment steps of its 10 environments). For --dry-run's estimate only.
 STEPS_PER_SECOND = {("off", "popsan"): 125.0, ("off", "mlp"): 250.0, ("off", "ratesan"): 60.0, ("off", "popmlp"): 220.0,
                     ("ppo", "popsan"): 300.0, ("ppo", "mlp"): 900.0, ("ppo", "ratesan"): 200.0, ("ppo", "popmlp"): 800.0}
+# A spiking actor's forward and backward grow with its timesteps T; the rest of a step (the critics, the
+# environment, the replay buffer) does not. The share of a T = 5 step's time that does not grow with T,
+# measured here (TD3 on Hopper-v5, 4,000 steps at T = 5, 15 and 25, one thread on the 2-core machine; PopSAN
+# 32.6 s at T = 5 and 89.7 s at T = 25, RateSAN 33.0, 48.8 and 69.2 s, 5 s of start-up taken off):
+TIMESTEP_FIXED_SHARE = {"popsan": 0.48, "ratesan": 0.68}
 PROBABILISTIC_SLOWDOWN = 1.6  # probabilistic encoding acts through torch, not the NumPy path
 SAC_SLOWDOWN = 1.4
 # seconds per post-step on this machine: a conversion grid search evaluates 12 x episodes
@@ -315,7 +320,10 @@ def estimate_seconds(task: Task) -> float:
     """CPU seconds still to spend on ``task`` from scratch (training at the measured speeds, then
     its post-steps)."""
     cfg = task.config()
-    rate = STEPS_PER_SECOND[("ppo" if cfg.algo == "ppo" else "off", cfg.actor)]
+    rate = STEPS_PER_SECOND[("ppo" if cfg.algo == "ppo" else "off", cfg.actor)]  # measured at T = 5
+    if cfg.actor in TIMESTEP_FIXED_SHARE:
+        share = TIMESTEP_FIXED_SHARE[cfg.actor]
+        rate /= share + (1 - share) * cfg.timesteps / 5
     if cfg.actor == "popsan" and cfg.encoding == "probabilistic":
         rate /= PROBABILISTIC_SLOWDOWN
     if cfg.algo == "sac":
