@@ -1,4 +1,4 @@
-"""Command line: ``python -m popsan_lite COMMAND``, with fourteen commands:
+"""Command line: ``python -m popsan_lite COMMAND``, with fifteen commands:
 
     train       train an actor with TD3, DDPG, SAC or PPO into a run folder
     evaluate    mean and std return of a run's deterministic policy
@@ -12,6 +12,7 @@
     rollout     an evaluation episode of one or more runs as a GIF
     site        the course site
     grade       grade a folder of submitted notebooks
+    nbgrader    write an nbgrader course (solutions and hidden tests) from the notebooks
     notebooks   copy the notebooks out of an installed package into a folder
     bench       benchmarks (learn, speed)
 
@@ -363,6 +364,25 @@ def _grade(p, argv):
         result = grade_folder(args.submissions, args.seed, args.out, args.timeout)
         print(format_table(result))
         print(f"grades: {result['grades']}\nfeedback: {result['feedback']}")
+    return run
+
+
+@command("nbgrader", "write an nbgrader course (source notebooks with solutions and hidden tests) from the notebooks")
+def _nbgrader(p, argv):
+    p.add_argument("dest", help="the nbgrader course folder to write (source/nbNN/ and nbgrader_config.py)")
+    p.add_argument("--seed", type=int, required=True,
+                   help="the lecturer's seed of the hidden tests' cases (keep it out of the students' copies)")
+    p.add_argument("--notebooks", default=None,
+                   help="comma-separated notebook numbers (default: all twelve), e.g. 01,02")
+    p.add_argument("--force", action="store_true", help="overwrite a source written before")
+
+    def run(args):
+        from .course.nbgrader_course import write_course
+        numbers = None if args.notebooks is None else [n.strip() for n in args.notebooks.split(",") if n.strip()]
+        bad = [n for n in numbers or [] if not n.isdigit()]
+        if bad:
+            raise UsageError(f"--notebooks takes notebook numbers such as 01,02, got {', '.join(bad)}")
+        return write_course(args.dest, args.seed, numbers, args.force)
     return run
 
 

@@ -69,3 +69,86 @@ def test_the_grade_command_says_what_is_wrong_in_one_sentence(tmp_path):
                           (["grade", str(tmp_path), "--seed", "1"], "holds no student folders")):
         proc = subprocess.run([sys.executable, "-m", "popsan_lite", *args], capture_output=True, text=True)
         assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+# -- nbgrader: the same checkers as nbgrader's hidden tests ----------------------------------------------------
+def _nbgrader(course: Path, *args: str) -> subprocess.CompletedProcess:
+    import os
+    env = {**os.environ, "POPSAN_SMOKE": "1"}
+    done = subprocess.run([sys.executable, "-m", "nbgrader", *args], cwd=course, capture_output=True, text=True,
+                          env=env, timeout=600)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    return done
+
+
+def _sources(nb) -> list[str]:
+    return [cell.source.rstrip() for cell in nb.cells]
+
+
+def test_nbgrader_generates_exactly_the_student_notebooks_and_hides_solutions_and_tests(tmp_path):
+    """``popsan_lite nbgrader`` writes the source of all twelve notebooks; ``nbgrader generate_assignment``
+    gives back the committed student notebooks cell for cell (up to a trailing newline), with no solution and
+    no hidden test in them, and the source holds the hidden tests with the lecturer's seed."""
+    pytest.importorskip("nbgrader", reason="nbgrader (the grading extra) is not installed")
+    from popsan_lite.course.nbgrader_course import write_course
+    info = write_course(tmp_path, seed=4242)
+    assert len(info["assignments"]) == 12
+    solution_lines = [line.strip() for sol in sorted((NOTEBOOKS / "solutions").glob("nb*.py"))
+                      for line in sol.read_text().splitlines() if line.startswith("    return ") and len(line) > 30]
+    for path in sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb")):
+        assignment = f"nb{path.name[:2]}"
+        source = (tmp_path / "source" / assignment / path.name).read_text()
+        assert "hidden_check(" in source and "seed=4242" in source
+        _nbgrader(tmp_path, "generate_assignment", assignment, "--force")
+        release = nbformat.read(tmp_path / "release" / assignment / path.name, as_version=4)
+        assert _sources(release) == _sources(nbformat.read(path, as_version=4)), path.name
+        text = "\n".join(_sources(release))
+        assert "BEGIN SOLUTION" not in text and "hidden_check" not in text and "4242" not in text
+        assert not [line for line in solution_lines if line in text], path.name
+
+
+def test_nbgrader_autograde_scores_blank_zero_partly_right_its_part_and_right_full_marks(tmp_path):
+    """Three submissions of notebook 01 through nbgrader's own autograde and export: 0, 1 and 2 of 2 points;
+    a hard-coded bound in notebook 04 fails its hidden test."""
+    pytest.importorskip("nbgrader", reason="nbgrader (the grading extra) is not installed")
+    from popsan_lite.course.nbgrader_course import write_course
+    write_course(tmp_path, seed=4242, numbers=["01", "04"])
+    for assignment in ("nb01", "nb04"):
+        _nbgrader(tmp_path, "generate_assignment", assignment, "--force")
+    release = nbformat.read(tmp_path / "release" / "nb01" / "01_lif_neuron.ipynb", as_version=4)
+    handed = {"blank": {}, "partly": {"01.lif_step": solution_source("01.lif_step")},
+              "right": {n: solution_source(n) for n in exercise_cells(release)}}
+    for student, sources in handed.items():
+        folder = tmp_path / "submitted" / student / "nb01"
+        folder.mkdir(parents=True)
+        nbformat.write(hand_in(release, sources), folder / "01_lif_neuron.ipynb")
+    release4 = nbformat.read(tmp_path / "release" / "nb04" / "04_popsan_td3_ddpg.ipynb", as_version=4)
+    folder = tmp_path / "submitted" / "right" / "nb04"
+    folder.mkdir(parents=True)
+    nbformat.write(hand_in(release4, {"04.td3_target": solution_source("04.td3_target"),
+                                      "04.target_action": WRONG_LIMIT}), folder / "04_popsan_td3_ddpg.ipynb")
+    _nbgrader(tmp_path, "autograde", "nb01", "--create")
+    _nbgrader(tmp_path, "autograde", "nb04", "--create")
+    _nbgrader(tmp_path, "export")
+    scores = {(r["assignment"], r["student_id"]): (float(r["score"]), float(r["max_score"]))
+              for r in csv.DictReader(open(tmp_path / "grades.csv"))}
+    assert scores[("nb01", "blank")] == (0.0, 2.0)
+    assert scores[("nb01", "partly")] == (1.0, 2.0)
+    assert scores[("nb01", "right")] == (2.0, 2.0)
+    assert scores[("nb04", "right")] == (1.0, 2.0)  # td3_target right, target_action with bounds fixed at +-1
+
+
+def test_the_nbgrader_command_says_what_is_wrong_in_one_sentence(tmp_path):
+    from popsan_lite.course.nbgrader_course import write_course
+    from popsan_lite.rl.config import UsageError
+    with pytest.raises(UsageError, match="no notebook numbered 13; the notebooks are 01, 02"):
+        write_course(tmp_path / "c", seed=1, numbers=["13"])
+    (tmp_path / "file").write_text("")
+    with pytest.raises(UsageError, match="is a file; give the folder"):
+        write_course(tmp_path / "file", seed=1)
+    write_course(tmp_path / "c", seed=1, numbers=["01"])
+    with pytest.raises(UsageError, match="exists; pass --force"):
+        write_course(tmp_path / "c", seed=1, numbers=["01"])
+    done = subprocess.run([sys.executable, "-m", "popsan_lite", "nbgrader", str(tmp_path / "d"), "--seed", "1",
+                           "--notebooks", "one"], capture_output=True, text=True)
+    assert done.returncode == 2 and done.stderr.strip().count("\n") == 0 and "notebook numbers such as 01,02" in done.stderr
