@@ -19,7 +19,14 @@ CASES = [("01.lif_step", ex.check_lif_step), ("01.firing_count", ex.check_firing
          ("12.standard_error", ex.check_standard_error), ("05.soft_q_target", ex.check_soft_q_target),
          ("06.clipped_surrogate", ex.check_clipped_surrogate), ("07.ratesan_probabilities", ex.check_ratesan_probabilities),
          ("08.population_decoder", ex.check_population_decoder), ("09.standardise", ex.check_standardise),
-         ("11.compartment_updates", ex.check_compartment_updates), ("12.welch_t", ex.check_welch_t)]
+         ("11.compartment_updates", ex.check_compartment_updates), ("12.welch_t", ex.check_welch_t),
+         ("04.polyak_average", ex.check_polyak_average), ("05.squashed_sample", ex.check_squashed_sample),
+         ("06.bootstrap_values", ex.check_bootstrap_values), ("07.choose_and_report", ex.check_choose_and_report)]
+# the find-the-bug exercises: the notebook's starter runs, and its checker names the bug it hides
+BUGS = [("04.polyak_average", "the weights are swapped: polyak"),
+        ("05.squashed_sample", "no gradient reaches mu or log_std: Normal.sample"),
+        ("06.bootstrap_values", "a truncated episode did not end in a terminal state"),
+        ("07.choose_and_report", "biased upward: report g's mean on the held-out episodes")]
 
 
 @pytest.mark.parametrize("name, check", CASES, ids=[c[0] for c in CASES])
@@ -32,6 +39,57 @@ def test_solution_passes_and_starter_fails(name, check, capsys):
         raise NotImplementedError("Student exercise")
     with pytest.raises(ExerciseError, match=r"is not done yet: replace the `raise NotImplementedError`"):
         check(starter)
+
+
+@pytest.mark.parametrize("name, lesson", BUGS, ids=[b[0] for b in BUGS])
+def test_a_find_the_bug_starter_runs_and_its_checker_names_the_bug(name, lesson):
+    """The starter exactly as its notebook ships it: it runs without error on the checker's cases (the bug
+    is silent), and it fails on every seed with the sentence that names its bug."""
+    import nbformat
+
+    from popsan_lite.course.grading import exercise_cells
+    from popsan_lite.course.paths import NOTEBOOKS
+    nb = nbformat.read(next(NOTEBOOKS.glob(f"{name[:2]}_*.ipynb")), as_version=4)
+    namespace = {}
+    exec(nb.cells[exercise_cells(nb)[name]].source, namespace)
+    starter = namespace[name.split(".")[1]]
+    for seed in (0, 1, 987_654_321):
+        with pytest.raises(ExerciseError, match=lesson):
+            ex.CHECKERS[name](starter, seed)
+
+
+def _detached_sample(mu, log_std):
+    u = (mu + log_std.exp() * torch.randn_like(mu)).detach()
+    return torch.tanh(u), u
+
+
+def _max_episode(search, heldout):
+    g = max(search, key=lambda k: search[k].max())
+    return g, float(heldout[g].mean())
+
+
+def _heldout_chooser(search, heldout):
+    g = max(heldout, key=lambda k: heldout[k].mean())
+    return g, float(heldout[g].mean())
+
+
+@pytest.mark.parametrize("check, wrong, message", [
+    (ex.check_polyak_average, lambda targ, on, p: _sol("04.polyak_average")(targ, on, 0.995), "polyak is fixed at 0.995"),
+    (ex.check_polyak_average, lambda targ, on, p: on.clone(), "a hard copy of the online network"),
+    (ex.check_squashed_sample, _detached_sample, "no gradient reaches mu or log_std"),
+    (ex.check_squashed_sample, lambda mu, ls: (mu + ls.exp() * torch.randn_like(mu),) * 2, "the action is a = tanh"),
+    (ex.check_squashed_sample, lambda mu, ls: (lambda u: (torch.tanh(u), u))(mu + ls * torch.randn_like(mu)),
+     "must be a draw of N"),
+    (ex.check_bootstrap_values, lambda vs, vr, term, trunc: torch.where(trunc, vr, torch.where(term, 0 * vs, vs)),
+     "v_reset is the value of the"),
+    (ex.check_bootstrap_values, lambda vs, vr, term, trunc: vs.clone(), "a terminated episode has no future"),
+    (ex.check_choose_and_report, _max_episode, "not one best episode"),
+    (ex.check_choose_and_report, _heldout_chooser, "choose g on the search episodes"),
+])
+def test_the_find_the_bug_exercises_name_each_typical_mistake(check, wrong, message):
+    for seed in (0, 1):
+        with pytest.raises(ExerciseError, match=message):
+            check(wrong, seed)
 
 
 def test_an_exercise_that_calls_an_unfinished_one_names_that_one():

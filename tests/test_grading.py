@@ -38,12 +38,15 @@ def graded(tmp_path_factory):
 
 def test_blank_scores_zero_right_scores_full_marks(graded):
     root, result = graded
-    assert result["exercises"] == ["01.firing_count", "01.lif_step", "04.target_action", "04.td3_target"]
+    assert result["exercises"] == ["01.firing_count", "01.lif_step", "04.polyak_average", "04.target_action",
+                                   "04.td3_target"]
     rows = {r["student"]: r for r in csv.DictReader(open(root / "out" / "grades.csv"))}
-    assert (rows["blank"]["total"], rows["right"]["total"], rows["right"]["out_of"]) == ("0", "4", "4")
-    assert rows["partial"]["total"] == "2"  # lif_step and td3_target; firing_count is left undone
+    assert (rows["blank"]["total"], rows["right"]["total"], rows["right"]["out_of"]) == ("0", "5", "5")
+    assert rows["partial"]["total"] == "2"  # lif_step and td3_target; firing_count and the bug are left as given
     marks = result["students"]["blank"]
-    assert all(points == 0 and "not done yet" in why for points, why in marks.values())
+    assert all(points == 0 for points, _ in marks.values())
+    assert all("not done yet" in why for name, (_, why) in marks.items() if name != "04.polyak_average")
+    assert "the weights are swapped" in marks["04.polyak_average"][1]  # the find-the-bug starter, as shipped
 
 
 def test_a_hard_coded_bound_loses_its_point_with_the_reason(graded):
@@ -135,7 +138,8 @@ def test_nbgrader_autograde_scores_blank_zero_partly_right_its_part_and_right_fu
     assert scores[("nb01", "blank")] == (0.0, 2.0)
     assert scores[("nb01", "partly")] == (1.0, 2.0)
     assert scores[("nb01", "right")] == (2.0, 2.0)
-    assert scores[("nb04", "right")] == (1.0, 2.0)  # td3_target right, target_action with bounds fixed at +-1
+    # td3_target right; target_action with the bounds fixed at +-1, and polyak_average's bug left in: 1 of 3
+    assert scores[("nb04", "right")] == (1.0, 3.0)
 
 
 def test_the_nbgrader_command_says_what_is_wrong_in_one_sentence(tmp_path):

@@ -11,3 +11,8 @@ def squashed_log_prob(u, mu, log_std):
 
 def soft_q_target(r, d, q1_targ, q2_targ, logp_next, alpha, gamma):
     return r + gamma * (1 - d) * (torch.minimum(q1_targ, q2_targ) - alpha * logp_next)
+
+
+def squashed_sample(mu, log_std):
+    u = mu + log_std.exp() * torch.randn_like(mu)  # the bug used Normal(...).sample(): no gradient to mu, log_std
+    return torch.tanh(u), u

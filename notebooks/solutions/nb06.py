@@ -14,3 +14,7 @@ def gae(rew, val, next_val, ended, gamma, lam):
 def clipped_surrogate(logp, logp_old, adv, clip):
     ratio = torch.exp(logp - logp_old)
     return -torch.min(ratio * adv, ratio.clamp(1 - clip, 1 + clip) * adv).mean()
+
+
+def bootstrap_values(v_step, v_reset, terminated, truncated):
+    return torch.where(terminated, torch.zeros_like(v_step), v_step)  # the bug zeroed truncated steps too

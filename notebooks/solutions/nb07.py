@@ -14,3 +14,8 @@ def conversion_factors(weights, biases, maxima, g):
 def ratesan_probabilities(s):
     x = (s / 3).clamp(-1, 1)
     return torch.stack([x.clamp(min=0), (-x).clamp(min=0)], dim=-1).flatten(1)  # [pos_0, neg_0, pos_1, ...]
+
+
+def choose_and_report(search_returns, heldout_returns):
+    g = max(search_returns, key=lambda k: search_returns[k].mean())  # chosen on the search episodes
+    return g, float(heldout_returns[g].mean())  # the bug reported search_returns[g]: selection bias

@@ -284,6 +284,30 @@ def check_target_action(fn, seed: int = 0) -> None:
     _ok(what)
 
 
+
+def check_polyak_average(fn, seed: int = 0) -> None:
+    """Find the silent bug. ``fn(target, online, polyak) -> new target``: one soft update of a target
+    network's parameters, theta_targ <- polyak theta_targ + (1 - polyak) theta (``rl/agent.polyak_update``).
+    The starter swaps the two weights: it runs, and TD3 still learns a little, with a target that
+    copies 99.5% of the online network at every update."""
+    what = "polyak_average"
+    rng = _rng(seed, 25)
+    for _ in range(4):
+        shape = tuple(int(k) for k in rng.integers(2, 6, size=int(rng.integers(1, 3))))
+        target, online = _t(rng.normal(size=shape)), _t(rng.normal(size=shape))
+        polyak = float(rng.uniform(0.9, 0.999))
+        average = lambda polyak: polyak * target + (1 - polyak) * online  # noqa: B023 (used in this iteration only)
+        got = _call(fn, target.clone(), online.clone(), polyak, what=what)
+        if _close(got, polyak * online + (1 - polyak) * target) and not _close(got, average(polyak)):
+            raise ExerciseError(f"{what}: the weights are swapped: polyak ({polyak:.3f}) multiplies the *old target*, so it "
+                                "moves only (1 - polyak) of the way toward the online network per update")
+        if _close(got, online):
+            raise ExerciseError(f"{what}: a hard copy of the online network is not a soft update; keep polyak of the target")
+        _hard_coded(what, got, average, {"polyak": polyak}, {"polyak": 0.995})
+        if not _close(got, average(polyak)):
+            raise ExerciseError(f"{what}: theta_targ <- polyak theta_targ + (1 - polyak) theta")
+    _ok(what)
+
 # -- notebook 05 ---------------------------------------------------------------------------------
 def check_squashed_log_prob(fn, seed: int = 0) -> None:
     """``fn(u, mu, log_std) -> log pi``: the log-density of a = tanh(u), u ~ N(mu, exp(log_std)),
@@ -329,6 +353,39 @@ def check_soft_q_target(fn, seed: int = 0) -> None:
             raise ExerciseError(f"{what}: y = r + gamma (1 - d) (min(Q1', Q2') - alpha log pi(a'|s'))")
     _ok(what)
 
+
+
+def check_squashed_sample(fn, seed: int = 0) -> None:
+    """Find the silent bug. ``fn(mu, log_std) -> (a, u)``: a reparameterised draw u ~ N(mu, exp(log_std))
+    and a = tanh(u), through which SAC's actor loss reaches mu and log_std (``rl/sac.py``,
+    ``u = mu + std * noise``). The starter draws with ``Normal.sample()``: the values are right, but no
+    gradient flows back, so the actor never learns from Q."""
+    what = "squashed_sample"
+    rng = _rng(seed, 26)
+    B, A = int(rng.integers(2000, 4000)), int(rng.integers(1, 4))
+    mu = _t(rng.uniform(-1, 1, (1, A))).expand(B, A).clone().requires_grad_(True)
+    log_std = _t(rng.uniform(-1.0, 0.3, (1, A))).expand(B, A).clone().requires_grad_(True)
+    torch.manual_seed(int(rng.integers(1 << 30)))
+    a, u = _call(fn, mu, log_std, what=what, returns="(a, u)")
+    a, u = torch.as_tensor(a), torch.as_tensor(u)
+    if _shape(a) != (B, A) or _shape(u) != (B, A):
+        raise ExerciseError(f"{what} must return a and u shaped like mu, ({B}, {A})")
+    if not _close(a, torch.tanh(u)):
+        raise ExerciseError(f"{what}: the action is a = tanh(u)")
+    z = ((u - mu) / log_std.exp()).detach()
+    if (z.mean(0).abs() > 0.15).any() or ((z.std(0) - 1).abs() > 0.15).any():
+        raise ExerciseError(f"{what}: u must be a draw of N(mu, exp(log_std)) (its standardised values have mean 0, std 1)")
+    if not a.requires_grad:
+        raise ExerciseError(f"{what}: no gradient reaches mu or log_std: Normal.sample() (or a detached draw) cuts the "
+                            "graph; draw u = mu + exp(log_std) * noise (rsample) so the actor loss can train the mean")
+    g_mu, g_ls = torch.autograd.grad(a.sum(), (mu, log_std), allow_unused=True)
+    one_minus = (1 - a.detach() ** 2)
+    if g_mu is None or not _close(g_mu, one_minus, atol=1e-5):
+        raise ExerciseError(f"{what}: d a / d mu must be 1 - tanh(u)^2: u = mu + std * noise, with noise not depending on mu")
+    if g_ls is None or not _close(g_ls, one_minus * (u - mu).detach(), atol=1e-5):
+        raise ExerciseError(f"{what}: d a / d log_std must be (1 - tanh(u)^2) std noise: the noise is drawn once, "
+                            "then scaled by exp(log_std)")
+    _ok(what)
 
 # -- notebook 06 ---------------------------------------------------------------------------------
 def check_gae(fn, seed: int = 0) -> None:
@@ -396,6 +453,37 @@ def check_clipped_surrogate(fn, seed: int = 0) -> None:
     _ok(what)
 
 
+
+def check_bootstrap_values(fn, seed: int = 0) -> None:
+    """Find the silent bug. ``fn(v_step, v_reset, terminated, truncated) -> next_val`` per environment:
+    GAE's V(s_{t+1}) (``rl/onpolicy.py``): 0 where the episode terminated, the value of the observation
+    ``step`` returned where it was truncated (the final observation) or goes on, never the value of the
+    observation the environment was reset to. The starter treats truncation as terminal."""
+    what = "bootstrap_values"
+    rng = _rng(seed, 27)
+    for _ in range(4):
+        n = int(rng.integers(6, 16))
+        v_step, v_reset = _t(rng.normal(5, 3, n)), _t(rng.normal(-5, 3, n))
+        kind = rng.permutation(np.arange(n) % 3)  # 0 goes on, 1 terminated, 2 truncated: all three present
+        terminated, truncated = torch.as_tensor(kind == 1), torch.as_tensor(kind == 2)
+        want = torch.where(terminated, torch.zeros_like(v_step), v_step)
+        got = _call(fn, v_step.clone(), v_reset.clone(), terminated.clone(), truncated.clone(), what=what)
+        if _shape(got) != (n,):
+            raise ExerciseError(f"{what} must return one value per environment, shape ({n},)")
+        got = torch.as_tensor(got, dtype=torch.float64)
+        trunc, term = truncated.numpy(), terminated.numpy()
+        if _close(got[trunc], 0.0 * v_step[trunc]):
+            raise ExerciseError(f"{what}: a truncated episode did not end in a terminal state: bootstrap it from "
+                                "V(final observation), v_step, not 0 (a time limit is not a terminal state)")
+        if _close(got[trunc], v_reset[trunc]):
+            raise ExerciseError(f"{what}: v_reset is the value of the *next* episode's first observation; a truncated "
+                                "step bootstraps from the observation step returned, v_step")
+        if not _close(got[term], 0.0 * v_step[term]):
+            raise ExerciseError(f"{what}: a terminated episode has no future: its next value is 0")
+        if not _close(got, want):
+            raise ExerciseError(f"{what}: 0 where terminated, v_step everywhere else")
+    _ok(what)
+
 # -- notebook 07 ---------------------------------------------------------------------------------
 def check_conversion_factors(fn, seed: int = 0) -> None:
     """``fn(weights, biases, maxima, g) -> (weights, biases)``: layer-wise rescaling of DNN-to-SNN
@@ -447,6 +535,44 @@ def check_ratesan_probabilities(fn, seed: int = 0) -> None:
         raise ExerciseError(f"{what}: p_(2i) = max(s_i / 3, 0), p_(2i+1) = max(-s_i / 3, 0), with s / 3 clipped to [-1, 1]")
     _ok(what)
 
+
+
+def check_choose_and_report(fn, seed: int = 0) -> None:
+    """Find the silent bug. ``fn(search_returns, heldout_returns) -> (g, reported)``: the conversion's
+    factor search (``study/conversion.grid_search``) chooses g by the mean return on the search episodes,
+    then reports g's mean return on held-out episodes, which played no part in choosing it. Both
+    arguments map each factor to an array of episode returns. The starter reports the search return
+    of the chosen factor, the maximum of several noisy means: biased upward (selection bias)."""
+    what = "choose_and_report"
+    rng = _rng(seed, 28)
+    for _ in range(4):
+        while True:  # cases where the three plausible choices differ, so that each mistake shows
+            factors = [round(float(g), 1) for g in rng.choice(np.arange(1, 11) / 10, size=int(rng.integers(4, 9)),
+                                                             replace=False)]
+            episodes = int(rng.integers(3, 11))
+            true = {g: float(rng.uniform(0, 1000)) for g in factors}
+            search = {g: rng.normal(true[g], 300, episodes) for g in factors}
+            heldout = {g: rng.normal(true[g], 300, episodes) for g in factors}
+            g_search = max(factors, key=lambda g: search[g].mean())  # noqa: B023 (used in this iteration only)
+            g_held = max(factors, key=lambda g: heldout[g].mean())  # noqa: B023
+            g_best_episode = max(factors, key=lambda g: search[g].max())  # noqa: B023
+            if len({g_search, g_held, g_best_episode}) == 3:
+                break
+        got = _call(fn, {g: v.copy() for g, v in search.items()}, {g: v.copy() for g, v in heldout.items()},
+                    what=what, returns="(g, reported)")
+        g, reported = got
+        if g == g_held:
+            raise ExerciseError(f"{what}: choose g on the search episodes; the held-out ones only report it")
+        if g == g_best_episode:
+            raise ExerciseError(f"{what}: choose g by the mean return over the search episodes, not one best episode")
+        if g != g_search:
+            raise ExerciseError(f"{what}: g is the factor with the highest mean search return ({g_search} here)")
+        if np.isclose(float(reported), search[g].mean()) and not np.isclose(search[g].mean(), heldout[g].mean()):
+            raise ExerciseError(f"{what}: the search return of the chosen factor is the maximum of {len(factors)} noisy "
+                                "means, biased upward: report g's mean on the held-out episodes")
+        if not np.isclose(float(reported), heldout[g].mean()):
+            raise ExerciseError(f"{what}: report the mean of heldout_returns[g]")
+    _ok(what)
 
 # -- notebook 08 ---------------------------------------------------------------------------------
 def check_l2_separation(fn, seed: int = 0) -> None:
@@ -675,7 +801,10 @@ CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count
             "05.soft_q_target": check_soft_q_target, "06.clipped_surrogate": check_clipped_surrogate,
             "07.ratesan_probabilities": check_ratesan_probabilities, "08.population_decoder": check_population_decoder,
             "09.standardise": check_standardise, "11.compartment_updates": check_compartment_updates,
-            "12.welch_t": check_welch_t}
+            "12.welch_t": check_welch_t,
+            # find the silent bug (notebooks 04-07): a starter that runs, and is wrong
+            "04.polyak_average": check_polyak_average, "05.squashed_sample": check_squashed_sample,
+            "06.bootstrap_values": check_bootstrap_values, "07.choose_and_report": check_choose_and_report}
 
 
 def exercise(name: str, fn, seed: int = 0) -> bool:
