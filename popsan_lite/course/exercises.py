@@ -553,9 +553,9 @@ def check_choose_and_report(fn, seed: int = 0) -> None:
             true = {g: float(rng.uniform(0, 1000)) for g in factors}
             search = {g: rng.normal(true[g], 300, episodes) for g in factors}
             heldout = {g: rng.normal(true[g], 300, episodes) for g in factors}
-            g_search = max(factors, key=lambda g: search[g].mean())  # noqa: B023 (used in this iteration only)
-            g_held = max(factors, key=lambda g: heldout[g].mean())  # noqa: B023
-            g_best_episode = max(factors, key=lambda g: search[g].max())  # noqa: B023
+            g_search = max(factors, key=lambda g: search[g].mean())
+            g_held = max(factors, key=lambda g: heldout[g].mean())
+            g_best_episode = max(factors, key=lambda g: search[g].max())
             if len({g_search, g_held, g_best_episode}) == 3:
                 break
         got = _call(fn, {g: v.copy() for g, v in search.items()}, {g: v.copy() for g, v in heldout.items()},
