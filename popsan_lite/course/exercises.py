@@ -807,6 +807,23 @@ CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count
             "06.bootstrap_values": check_bootstrap_values, "07.choose_and_report": check_choose_and_report}
 
 
+def yours_or_library(name: str, fn, library):
+    """The function that the rest of a notebook runs: the student's ``fn`` for exercise ``name``
+    where it passes its checks (seed 0), else the library's ``library``; one line says which, and why."""
+    import contextlib
+    import io
+
+    func = name.split(".")[1]
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            CHECKERS[name](fn, 0)
+    except ExerciseError:
+        print(f"The cells below use the library's {func} until yours passes its check.")
+        return library
+    print(f"The cells below use your {func}.")
+    return fn
+
+
 def exercise(name: str, fn, seed: int = 0) -> bool:
     """Check the student's ``fn`` for exercise ``name`` (in every mode: smoke runs included) on
     the cases of ``seed``. A wrong or unfinished function prints its one-sentence diagnosis and

@@ -42,6 +42,12 @@ def adam(params, lr: float | None = None) -> torch.optim.Adam:
     return torch.optim.Adam(params, fused=True, **kwargs)
 
 
+def polyak_average(target: torch.Tensor, online: torch.Tensor, polyak: float) -> torch.Tensor:
+    """One tensor's soft update, theta_targ <- polyak theta_targ + (1 - polyak) theta, as a new tensor
+    (``polyak_update`` does it in place for a whole network; notebook 04's find-the-bug exercise)."""
+    return torch.lerp(target, online, 1.0 - polyak)
+
+
 @torch.no_grad()
 def polyak_update(target: nn.Module, source: nn.Module, polyak: float) -> None:
     """theta_targ <- polyak * theta_targ + (1 - polyak) * theta (one fused lerp for all tensors)."""

@@ -53,6 +53,13 @@ def gae(rew, val, next_val, ended, gamma, lam):
     return adv, adv + val
 
 
+
+def clipped_surrogate(logp: torch.Tensor, logp_old: torch.Tensor, adv: torch.Tensor, clip: float) -> torch.Tensor:
+    """Line 6: L_clip = - mean_B min(rho A, clip(rho, 1 - eps, 1 + eps) A), rho = exp(log pi - log pi_old),
+    a loss to minimise (notebook 06's exercise 2)."""
+    ratio = torch.exp(logp - logp_old)
+    return -torch.min(ratio * adv, ratio.clamp(1.0 - clip, 1.0 + clip) * adv).mean()
+
 class PPO(Agent):
     def __init__(self, cfg, spec):
         super().__init__(cfg, spec)
@@ -99,10 +106,10 @@ class PPO(Agent):
         entropy H of the state-independent Gaussian. Returns (L_clip, H, info)."""
         adv = mb["adv"]
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        log_ratio = self.log_prob(self.actor_(mb["obs"]), mb["act"]) - mb["logp"]
+        logp = self.log_prob(self.actor_(mb["obs"]), mb["act"])
+        loss = clipped_surrogate(logp, mb["logp"], adv, self.cfg.clip_ratio)
+        log_ratio = logp - mb["logp"]
         ratio = torch.exp(log_ratio)
-        clipped = ratio.clamp(1.0 - self.cfg.clip_ratio, 1.0 + self.cfg.clip_ratio)
-        loss = -torch.min(ratio * adv, clipped * adv).mean()
         entropy = (self.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
         with torch.no_grad():
             info = {"actor_loss": loss.detach(), "entropy": entropy.detach(),

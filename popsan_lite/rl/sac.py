@@ -48,6 +48,13 @@ def squashed_log_prob(u: torch.Tensor, mu: torch.Tensor, log_std: torch.Tensor, 
     return logp - (2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))).sum(-1)
 
 
+def soft_q_target(r: torch.Tensor, d: torch.Tensor, q1_targ: torch.Tensor, q2_targ: torch.Tensor,
+                  logp_next: torch.Tensor, alpha: float, gamma: float) -> torch.Tensor:
+    """Line 12: y = r + gamma (1 - d) (min(Q_targ,1, Q_targ,2)(s', a') - alpha log pi(a'|s')), a' ~ pi(.|s')
+    (notebook 05's exercise 2)."""
+    return r + gamma * (1.0 - d) * (torch.minimum(q1_targ, q2_targ) - alpha * logp_next)
+
+
 class SquashedGaussianActor(nn.Module):
     """Gaussian policy squashed by tanh. Every actor but the deep MLP (PopSAN, RateSAN, PopMLP)
     gives only the mean (``mean_net``) and takes the log-std from a separate MLP; the deep actor
@@ -134,8 +141,10 @@ class SAC(Agent):
         """Line 12: y = r + gamma (1 - d) (min_i Q_targ,i(s', a') - alpha log pi(a'|s'))."""
         cfg, s2 = self.cfg, batch["next_obs"]
         a2, logp2 = self.actor_(s2, noise=noise)
-        q_targ = torch.stack([q(s2, a2) for q in self.qs_targ]).min(0).values
-        return batch["rew"] + cfg.gamma * (1.0 - batch["done"]) * (q_targ - cfg.alpha * logp2)
+        q_targ = [q(s2, a2) for q in self.qs_targ]
+        if len(q_targ) == 2:
+            return soft_q_target(batch["rew"], batch["done"], *q_targ, logp2, cfg.alpha, cfg.gamma)
+        return batch["rew"] + cfg.gamma * (1.0 - batch["done"]) * (q_targ[0] - cfg.alpha * logp2)  # one critic
 
     def compute_loss_q(self, batch: dict, noise=None):
         """Line 13: L_Q = sum_i mean_B (Q_i(s, a) - y)^2. Returns (loss, info)."""

@@ -19,8 +19,8 @@ policy_delay = 1; ``--algo ddpg`` sets exactly those three defaults (``rl/config
 Pseudocode (Spinning Up's TD3, lines 11-17; the interaction, lines 4-8, is ``rl/offpolicy.py``):
 
     11  sample a minibatch B from the replay buffer                   offpolicy.train_off_policy
-    12  compute the target actions a'(s')                             TD3.compute_target
-    13  compute the targets y                                         TD3.compute_target
+    12  compute the target actions a'(s')                             target_action, in TD3.compute_target
+    13  compute the targets y                                         td3_target, in TD3.compute_target
     14  one gradient step on L_Q                                      TD3.compute_loss_q, TD3.update
     15  if it is time for a policy update (delay):                    TD3.update
     16      one gradient step on L_pi                                 TD3.compute_loss_pi, TD3.update
@@ -39,6 +39,18 @@ import torch.nn.functional as F
 from ..snn.networks import QCritic
 from .agent import Agent, adam, make_actor, polyak_update
 
+
+def target_action(mu_targ: torch.Tensor, noise: torch.Tensor, sigma: float, c: float, limit: float) -> torch.Tensor:
+    """Line 12, target policy smoothing: a'(s') = clip(mu_targ(s') + clip(sigma noise, -c, c), -limit, limit),
+    ``noise`` a standard normal draw (notebook 04's exercise 1)."""
+    return (mu_targ + (sigma * noise).clamp(-c, c)).clamp(-limit, limit)
+
+
+def td3_target(r: torch.Tensor, d: torch.Tensor, q1_targ: torch.Tensor, q2_targ: torch.Tensor,
+               gamma: float) -> torch.Tensor:
+    """Line 13: y = r + gamma (1 - d) min(Q_targ,1, Q_targ,2), the clipped double-Q target (notebook 04's
+    exercise 2)."""
+    return r + gamma * (1.0 - d) * torch.minimum(q1_targ, q2_targ)
 
 class TD3(Agent):
     def __init__(self, cfg, spec):
@@ -73,10 +85,11 @@ class TD3(Agent):
         a2 = self.actor_targ(s2)
         if cfg.target_noise > 0:  # target policy smoothing (TD3 only)
             noise = torch.randn_like(a2) if noise is None else noise
-            eps = (noise * cfg.target_noise).clamp(-cfg.noise_clip, cfg.noise_clip)
-            a2 = (a2 + eps).clamp(-limit, limit)
-        q_targ = torch.stack([q(s2, a2) for q in self.qs_targ]).min(0).values
-        return r + cfg.gamma * (1.0 - d) * q_targ
+            a2 = target_action(a2, noise, cfg.target_noise, cfg.noise_clip, limit)
+        q_targ = [q(s2, a2) for q in self.qs_targ]
+        if len(q_targ) == 2:  # TD3: clipped double-Q
+            return td3_target(r, d, *q_targ, cfg.gamma)
+        return r + cfg.gamma * (1.0 - d) * q_targ[0]  # DDPG: one critic
 
     def compute_loss_q(self, batch: dict, noise: torch.Tensor | None = None):
         """Line 14: L_Q = sum_i mean_B (Q_i(s, a) - y)^2. Returns (loss, info)."""

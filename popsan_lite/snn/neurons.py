@@ -105,19 +105,31 @@ class LIFLayer(nn.Module):
         return o, (c, v, o)
 
 
+def lif_step(c: torch.Tensor, v: torch.Tensor, o_prev: torch.Tensor, inp: torch.Tensor, d_c: float = D_C,
+             d_v: float = D_V, v_th: float = V_TH, reset: str = "hard"):
+    """One step of Algorithm 1, lines 9-11, without gradients: ``c_t = d_c c_(t-1) + inp``, then
+    ``v_t = d_v v_(t-1) (1 - o_(t-1)) + c_t`` (hard reset; soft: ``d_v (v_(t-1) - V_th o_(t-1)) + c_t``),
+    then ``o_t = 1[v_t > V_th]``. Returns ``(c, v, o)``: notebook 01's exercise 1."""
+    c = d_c * c + inp
+    v = d_v * v * (1 - o_prev) + c if reset == "hard" else d_v * (v - v_th * o_prev) + c
+    return c, v, (v > v_th).to(v.dtype)
+
+
 def simulate_lif(current: torch.Tensor, d_c: float = D_C, d_v: float = D_V, v_th: float = V_TH,
-                 reset: str = "hard"):
+                 reset: str = "hard", step=None):
     """Drive one population of LIF neurons with an input current sequence ``current`` (T, ...).
 
     ``current[t]`` plays the role of ``W o_t + b`` in Algorithm 1. Returns the traces
-    ``(c, v, o)``, each shaped like ``current``: what notebook 01 plots. No gradients.
+    ``(c, v, o)``, each shaped like ``current``: what notebook 01 plots. No gradients. ``step``,
+    a function ``(c, v, o_prev, inp) -> (c, v, o)``, replaces ``lif_step`` (notebook 01 passes the
+    student's own; it has PopSAN's constants and hard reset written into it).
     """
     check_lif_options(d_c, d_v, v_th, WINDOW, reset)
+    if step is None:
+        step = lambda c, v, o, inp: lif_step(c, v, o, inp, d_c, d_v, v_th, reset)
     cs, vs, os_ = [], [], []
     c = v = o = torch.zeros_like(current[0])
     for inp in current:
-        c = d_c * c + inp
-        v = d_v * v * (1 - o) + c if reset == "hard" else d_v * (v - v_th * o) + c
-        o = (v > v_th).to(current.dtype)
+        c, v, o = step(c, v, o, inp)
         cs.append(c), vs.append(v), os_.append(o)
     return torch.stack(cs), torch.stack(vs), torch.stack(os_)
