@@ -141,10 +141,8 @@ class SAC(Agent):
         """Line 12: y = r + gamma (1 - d) (min_i Q_targ,i(s', a') - alpha log pi(a'|s'))."""
         cfg, s2 = self.cfg, batch["next_obs"]
         a2, logp2 = self.actor_(s2, noise=noise)
-        q_targ = [q(s2, a2) for q in self.qs_targ]
-        if len(q_targ) == 2:
-            return soft_q_target(batch["rew"], batch["done"], *q_targ, logp2, cfg.alpha, cfg.gamma)
-        return batch["rew"] + cfg.gamma * (1.0 - batch["done"]) * (q_targ[0] - cfg.alpha * logp2)  # one critic
+        q_targ = [q(s2, a2) for q in self.qs_targ]  # two critics, or one (twin_critics off: its min is itself)
+        return soft_q_target(batch["rew"], batch["done"], q_targ[0], q_targ[-1], logp2, cfg.alpha, cfg.gamma)
 
     def compute_loss_q(self, batch: dict, noise=None):
         """Line 13: L_Q = sum_i mean_B (Q_i(s, a) - y)^2. Returns (loss, info)."""

@@ -86,10 +86,8 @@ class TD3(Agent):
         if cfg.target_noise > 0:  # target policy smoothing (TD3 only)
             noise = torch.randn_like(a2) if noise is None else noise
             a2 = target_action(a2, noise, cfg.target_noise, cfg.noise_clip, limit)
-        q_targ = [q(s2, a2) for q in self.qs_targ]
-        if len(q_targ) == 2:  # TD3: clipped double-Q
-            return td3_target(r, d, *q_targ, cfg.gamma)
-        return r + cfg.gamma * (1.0 - d) * q_targ[0]  # DDPG: one critic
+        q_targ = [q(s2, a2) for q in self.qs_targ]  # TD3's twin critics; DDPG's one (its min is itself)
+        return td3_target(r, d, q_targ[0], q_targ[-1], cfg.gamma)
 
     def compute_loss_q(self, batch: dict, noise: torch.Tensor | None = None):
         """Line 14: L_Q = sum_i mean_B (Q_i(s, a) - y)^2. Returns (loss, info)."""
