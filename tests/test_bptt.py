@@ -102,3 +102,29 @@ def test_smooth_parameters_match_finite_differences():
     w0 = net.decoder.weight.detach().clone().requires_grad_()
     b0 = net.decoder.bias.detach().clone().requires_grad_()
     assert torch.autograd.gradcheck(action, (w0, b0))
+
+
+def test_the_readable_bptt_step_gives_autograds_weight_gradient():
+    """bptt_step (supp. eq. 9, corrected; hard reset detached), iterated from t = T down, gives the same
+    weight gradient as autograd through the reference LIF layer: the form notebook 02's exercise asks for."""
+    from popsan_lite.snn.bptt import bptt_step
+    torch.manual_seed(1)
+    layer = SpikingMLP([7, 5], backward="autograd").double()
+    x = (torch.rand(6, 9, 7, dtype=torch.float64) < 0.4).double()
+    g_out = torch.randn(6, 9, 5, dtype=torch.float64)
+    (out,) = layer(x)
+    (out * g_out).sum().backward()
+    W, b = layer.layers[0].fc.weight.detach(), layer.layers[0].fc.bias.detach()
+    c = v = o = torch.zeros(9, 5, dtype=torch.float64)
+    V, O = [], []
+    for t in range(6):
+        c = 0.5 * c + x[t] @ W.T + b
+        v = 0.75 * v * (1 - o) + c
+        o = (v > 0.5).double()
+        V.append(v), O.append(o)
+    g_v = g_c = torch.zeros_like(c)
+    g_W = torch.zeros_like(W)
+    for t in reversed(range(6)):
+        g_v, g_c = bptt_step(g_out[t], V[t], O[t], g_v, g_c)
+        g_W += g_c.T @ x[t]
+    assert torch.allclose(g_W, layer.layers[0].fc.weight.grad, atol=1e-12)

@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import torch
 
+from .neurons import D_C, D_V, V_TH, WINDOW, pseudo_gradient
+
 
 class SpikingMLPFunction(torch.autograd.Function):
     """Forward of all LIF layers over all timesteps, with the closed-form BPTT as backward.
@@ -136,6 +138,16 @@ class SpikingMLPFunction(torch.autograd.Function):
             if ctx.needs_input_grad[1]:  # dL/dA = sum_t W^T g_c_t = W^T sum_t g_c_t
                 g_stim = G_c.sum(0) @ W
         return (g_x, g_stim, None, *grads)
+
+
+def bptt_step(g_o: torch.Tensor, v: torch.Tensor, o: torch.Tensor, g_v_next: torch.Tensor, g_c_next: torch.Tensor,
+              d_c: float = D_C, d_v: float = D_V, v_th: float = V_TH, window: float = WINDOW):
+    """One step of the recursion above, readable, for the hard reset detached (the supplementary's
+    equations): ``g_v_t = z(v_t) g_o_t + d_v (1 - o_t) g_v_(t+1)``, ``g_c_t = g_v_t + d_c g_c_(t+1)``
+    (zeros for the next step's gradients at t = T). ``SpikingMLPFunction.backward`` computes the same in
+    place for every reset option; notebook 02 checks this form against autograd (its exercise 2)."""
+    g_v = pseudo_gradient(v, v_th, window) * g_o + d_v * (1 - o) * g_v_next
+    return g_v, g_v + d_c * g_c_next
 
 
 def spiking_mlp(x: torch.Tensor, weights, biases, d_c: float, d_v: float, v_th: float,

@@ -25,6 +25,12 @@ WINDOW = 0.5  # pseudo-gradient window a (the rectangular pseudo-gradient, suppl
 RESETS = ("hard", "soft")  # the one list of reset rules
 
 
+def pseudo_gradient(v: torch.Tensor, v_th: float = V_TH, window: float = WINDOW) -> torch.Tensor:
+    """The rectangular pseudo-gradient of supplementary eq. 7, z(v) = 1 if |v - V_th| < a else 0, as
+    ``v``'s float type (notebook 02's exercise 1)."""
+    return ((v - v_th).abs() < window).to(v.dtype)
+
+
 class SpikeFunction(torch.autograd.Function):
     """Heaviside spike with the rectangular pseudo-gradient z(v) (supplementary eq. 7).
 
@@ -41,8 +47,7 @@ class SpikeFunction(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_out):
         (v,) = ctx.saved_tensors
-        z = ((v - ctx.v_th).abs() < ctx.window).to(grad_out.dtype)
-        return grad_out * z, None, None
+        return grad_out * pseudo_gradient(v, ctx.v_th, ctx.window).to(grad_out.dtype), None, None
 
 
 def spike(v: torch.Tensor, v_th: float = V_TH, window: float = WINDOW) -> torch.Tensor:
