@@ -110,6 +110,21 @@ def integer_decay(x: np.ndarray, d: int) -> np.ndarray:
     return np.sign(y) * (np.abs(y) >> DECAY_SHIFT)
 
 
+def synaptic_ops(spikes: np.ndarray, W: np.ndarray) -> int:
+    """Synaptic operations of a spike raster (T, N_in) through integer weights W (N_out, N_in): every
+    spike, one per synapse it reaches whose weight is not zero (notebook 11's exercise 1).
+    ``LoihiPopSAN`` counts the same way, with each input's non-zero fan-out computed once per mapping."""
+    return int(np.asarray(spikes).sum(0) @ np.count_nonzero(W, axis=0))
+
+
+def compartment_updates(n_in: int, sizes, T: int) -> int:
+    """Compartment updates of one pipelined inference: the n_in relay compartments, one bias neuron
+    per layer and every LIF neuron, each at every one of the T + K chip steps, K = len(sizes)
+    (notebook 11's exercise 2; ``LoihiPopSAN`` counts them as they happen)."""
+    K = len(sizes)
+    return (T + K) * (n_in + K + sum(sizes))
+
+
 @dataclass
 class Counters:
     """Operation counts, summed over the inferences run (see ``neuromorphic/energy.py``)."""
