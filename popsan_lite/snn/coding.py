@@ -37,6 +37,13 @@ MEAN_RANGE = (-OBS_CLIP, OBS_CLIP)  # mu initialised evenly on the clipped range
 STD_INIT = math.sqrt(0.15)  # sigma initialisation of the reference code
 
 
+def gaussian_field(s: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor) -> torch.Tensor:
+    """A = exp(-1/2 ((s - mu)/sigma)^2), paper eq. 1: ``s`` (B, N, 1) against ``mu``, ``sigma`` (N, P) gives
+    (B, N, P); autograd differentiates it (``GaussianStimulation`` is the same with the hand-derived
+    gradient; notebook 03's exercise 1)."""
+    return torch.exp(-0.5 * ((s - mu) / sigma) ** 2)
+
+
 class GaussianStimulation(torch.autograd.Function):
     """A = exp(-1/2 ((s - mu)/sigma)^2) (paper eq. 1) with the hand-derived gradients of
     supplementary eq. 11.
@@ -125,7 +132,7 @@ class PopulationEncoder(nn.Module):
         """A of paper eq. 1, shape (B, obs_dim, pop)."""
         if self.manual_grad:
             return GaussianStimulation.apply(s.unsqueeze(-1), self.mu, self.sigma)
-        return torch.exp(-0.5 * ((s.unsqueeze(-1) - self.mu) / self.sigma) ** 2)
+        return gaussian_field(s.unsqueeze(-1), self.mu, self.sigma)
 
     def encode(self, s: torch.Tensor, timesteps: int):
         """(spikes (T, B, obs_dim * pop) without gradient, stimulation A (B, obs_dim * pop))."""
