@@ -34,6 +34,17 @@ def activation_maxima(actor: PopMLPActor, obs: torch.Tensor) -> list[float]:
     return [max(float(a.max()), 1e-8) for a in actor.activations(obs)]
 
 
+def conversion_factors(weights, biases, maxima, g: float):
+    """Step 2 for every layer: W_k g lambda_(k-1) / lambda_k and b_k g / lambda_k, with lambda_0 = 1 (the
+    input is a rate in [0, 1]); returns the lists of rescaled weights and biases (notebook 07's exercise 2)."""
+    new_w, new_b, lam_prev = [], [], 1.0
+    for W, b, lam in zip(weights, biases, maxima):
+        new_w.append(g * W * lam_prev / lam)
+        new_b.append(g * b / lam)
+        lam_prev = lam
+    return new_w, new_b
+
+
 @torch.no_grad()
 def convert(actor: PopMLPActor, maxima, factor: float = 1.0, timesteps: int = 5, reset: str = "hard") -> PopSAN:
     """The converted SNN: a PopSAN whose layers carry the rescaled DNN parameters."""
@@ -43,11 +54,11 @@ def convert(actor: PopMLPActor, maxima, factor: float = 1.0, timesteps: int = 5,
                  output=actor.output, reset=reset)
     net.encoder.mu.copy_(actor.encoder.mu)
     net.encoder.sigma.copy_(actor.encoder.sigma)
-    lam_prev = 1.0
-    for snn_layer, layer, lam in zip(net.snn.layers, actor.layers, maxima):
-        snn_layer.fc.weight.copy_(factor * layer.weight * lam_prev / lam)
-        snn_layer.fc.bias.copy_(factor * layer.bias / lam)
-        lam_prev = lam
+    weights, biases = conversion_factors([layer.weight for layer in actor.layers],
+                                         [layer.bias for layer in actor.layers], maxima, factor)
+    for snn_layer, W, b in zip(net.snn.layers, weights, biases):
+        snn_layer.fc.weight.copy_(W)
+        snn_layer.fc.bias.copy_(b)
     net.decoder.weight.copy_(actor.decoder.weight * maxima[-1])
     net.decoder.bias.copy_(actor.decoder.bias)
     return net
