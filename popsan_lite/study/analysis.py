@@ -22,8 +22,13 @@ def encoder_separation(encoder, s: torch.Tensor, timesteps: int = 5) -> float:
     """Mean L2 distance over all pairs of observations in ``s`` (B, obs_dim) of their spike trains."""
     if s.shape[0] < 2:
         raise ValueError("encoder separation needs at least two observations")
-    x = encoder(s, timesteps).permute(1, 0, 2).reshape(s.shape[0], -1)
-    return float(torch.pdist(x.double()).mean())
+    return l2_separation(encoder(s, timesteps).permute(1, 0, 2).reshape(s.shape[0], -1))
+
+
+def l2_separation(encodings: torch.Tensor) -> float:
+    """The mean L2 distance over all pairs of different rows (one flattened spike encoding per observation;
+    paper Sec. 3.3; notebook 08's exercise 1)."""
+    return float(torch.pdist(torch.as_tensor(encodings).double()).mean())
 
 
 def scott_bandwidth(n: int, d: int = 2) -> float:
