@@ -40,6 +40,23 @@ def rows(run_dir):
         return [r[:4] for r in csv.reader(f)]  # every column but the wall time
 
 
+def test_ppo_trains_with_a_replacement_gae_and_nothing_else_does(tmp_path):
+    """``train(..., advantages=fn)`` (notebook 06 passes the student's GAE): PPO calls fn for every rollout,
+    and with the library's GAE as fn the run is the library's own, step for step; any other algorithm refuses."""
+    from popsan_lite.rl.ppo import gae
+    calls = []
+
+    def library_advantages(*args):
+        calls.append(args[0].shape)
+        return gae(*args)[0]
+    train(tiny("ppo", "mlp"), tmp_path / "own", progress=False)
+    train(tiny("ppo", "mlp"), tmp_path / "replaced", progress=False, advantages=library_advantages)
+    assert len(calls) == 2 and calls[0] == (150, 2)  # 600 steps in rollouts of 150 steps x 2 environments
+    assert rows(tmp_path / "own") == rows(tmp_path / "replaced")
+    with pytest.raises(UsageError, match="advantages replaces PPO's GAE; it applies to --algo ppo runs only"):
+        train(tiny("td3", "mlp"), tmp_path / "td3", progress=False, advantages=library_advantages)
+
+
 @pytest.mark.parametrize("algo", ["td3", "ddpg", "sac", "ppo"])
 @pytest.mark.parametrize("actor", ["popsan", "mlp", "ratesan", "popmlp"])
 def test_every_algorithm_and_actor_writes_a_valid_run_folder(algo, actor, tmp_path):

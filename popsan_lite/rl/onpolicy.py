@@ -64,7 +64,11 @@ def train_on_policy(run: Run) -> None:
             obs = obs2
             run.advance(n)
         roll = {k: torch.stack(v) for k, v in buf.items()}
-        adv, ret = gae(roll["rew"], roll["val"], roll["next_val"], roll["ended"], cfg.gamma, cfg.gae_lambda)  # 4-5
+        if run.advantages is None:  # lines 4-5
+            adv, ret = gae(roll["rew"], roll["val"], roll["next_val"], roll["ended"], cfg.gamma, cfg.gae_lambda)
+        else:  # a replacement GAE (notebook 06: the student's), advantages only; R = A + V as gae returns it
+            adv = run.advantages(roll["rew"], roll["val"], roll["next_val"], roll["ended"], cfg.gamma, cfg.gae_lambda)
+            ret = adv + roll["val"]
         batch = {"obs": roll["obs"].flatten(0, 1), "act": roll["act"].flatten(0, 1),
                  "logp": roll["logp"].flatten(0, 1), "adv": adv.flatten(), "ret": ret.flatten()}
         info = agent.update(batch)  # lines 6-7

@@ -376,6 +376,7 @@ class Run:
         self.started = time.perf_counter()
         self.last_metrics = (self.step, self.wall())
         self.bar = None  # the tqdm bar, set by train()
+        self.advantages = None  # PPO: a replacement for rl.ppo.gae (advantages only), set by train()
 
     def wall(self) -> float:
         return self.wall_before + time.perf_counter() - self.started

@@ -41,15 +41,19 @@ def tensorboard_writer(folder: RunFolder):
 
 
 def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = True, steps: int | None = None,
-          changes: dict | None = None, tensorboard: bool = False, command: str = "") -> dict:
+          changes: dict | None = None, tensorboard: bool = False, command: str = "", advantages=None) -> dict:
     """Train ``cfg`` into the run folder ``out``, or continue the run there with ``resume``.
 
     Resuming uses the saved config; ``steps`` extends it, and ``changes`` (options given again on
     the command line) may change only execution settings (``rl/config.resume_config``). Returns a
-    summary dict (steps, final and best return, wall time)."""
+    summary dict (steps, final and best return, wall time). ``advantages``, for PPO only, replaces
+    ``rl.ppo.gae``: a function ``(rew, val, next_val, ended, gamma, lam) -> advantages`` (notebook 06
+    trains with the student's GAE once it passes its check; the run folder does not record it)."""
     from tqdm.auto import tqdm
 
     folder = RunFolder(out)
+    if advantages is not None and (cfg is None or cfg.algo != "ppo"):
+        raise UsageError("advantages replaces PPO's GAE; it applies to --algo ppo runs only")
     if resume and not folder.path.is_dir():
         raise UsageError(f"--resume: {folder.path} does not exist; give the --out of the run to continue, "
                          "or leave --resume out to start a new run there")
@@ -90,6 +94,7 @@ def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = T
         folder.write_config(cfg)
         run = Run(folder, cfg, spec, agent, normalizer, eval_env, ckpt,
                   tensorboard=tensorboard_writer(folder) if tensorboard else None)
+        run.advantages = advantages
         if ckpt is not None:  # a kill between the checkpoint and progress.csv: bring it level
             write_progress(folder / PROGRESS, run.rows)
         try:
