@@ -31,6 +31,28 @@ def l2_separation(encodings: torch.Tensor) -> float:
     return float(torch.pdist(torch.as_tensor(encodings).double()).mean())
 
 
+def standard_scales(points: np.ndarray, min_scale: float = 0.1):
+    """Each column's mean and (population) standard deviation, floored at ``min_scale``: a neuron whose
+    rate barely changes would otherwise be stretched without bound."""
+    points = np.asarray(points, float)
+    return points.mean(0), np.maximum(points.std(0), min_scale)
+
+
+def standardise(points: np.ndarray, min_scale: float = 0.1) -> np.ndarray:
+    """(n, 2) points, each column minus its mean over its floored standard deviation, as
+    ``receptive_fields`` scales them before its KDE (notebook 09's exercise 2)."""
+    mean, std = standard_scales(points, min_scale)
+    return (np.asarray(points, float) - mean) / std
+
+
+def kde_at(points: np.ndarray, x, h: float) -> float:
+    """The 2-D Gaussian kernel density estimate of ``points`` (n, 2) at ``x`` with bandwidth ``h``: the mean
+    over points of exp(-|x - p|^2 / 2 h^2) / (2 pi h^2), which ``receptive_fields`` evaluates with
+    scikit-learn's ``KernelDensity`` (notebook 09's exercise 1)."""
+    d2 = ((np.asarray(points, float) - np.asarray(x, float)) ** 2).sum(-1)
+    return float(np.exp(-d2 / (2 * h * h)).mean() / (2 * np.pi * h * h))
+
+
 def scott_bandwidth(n: int, d: int = 2) -> float:
     return float(n ** (-1.0 / (d + 4)))
 
@@ -58,7 +80,7 @@ def receptive_fields(activity: np.ndarray, action: np.ndarray, grid: int = 60, m
     densities = []
     for i in range(activity.shape[1]):
         pts = np.column_stack([activity[:, i], action])
-        mean, std = pts.mean(0), np.maximum(pts.std(0), min_scale)
+        mean, std = standard_scales(pts, min_scale)
         kde = KernelDensity(kernel="gaussian", bandwidth=h).fit((pts - mean) / std)
         z = np.column_stack([gx.ravel(), gy.ravel()])
         dens = np.exp(kde.score_samples((z - mean) / std)) / (std[0] * std[1])
