@@ -96,7 +96,7 @@ def test_notebooks_command_copies_them_and_refuses_to_overwrite(tmp_path, capsys
 
 
 def test_the_reference_solutions_missing_is_one_sentence(monkeypatch, tmp_path):
-    from popsan_lite.course import exercises
-    monkeypatch.setattr(exercises, "SOLUTIONS", tmp_path)
+    from popsan_lite.course import exercises, paths
+    monkeypatch.setattr(paths, "SOLUTIONS", tmp_path)
     with pytest.raises(UsageError, match="the reference solutions are not at .*: they are in the repository's"):
         exercises.solution("01.lif_step")

@@ -22,12 +22,11 @@ import torch
 
 from ..neuromorphic.loihi import integer_decay as reference_integer_decay
 from ..neuromorphic.loihi import map_layer
-from ..rl.config import UsageError
 from ..rl.ppo import gae as reference_gae
 from ..snn.coding import EPS, PopulationDecoder, deterministic_spikes
 from ..snn.neurons import D_C, D_V, V_TH, WINDOW, simulate_lif
 from ..snn.ratesan import RateSAN
-from .paths import ENV, SOLUTIONS
+from .paths import solutions_file
 
 
 class ExerciseError(AssertionError):
@@ -38,10 +37,7 @@ def solution(name: str):
     """The reference solution ``name`` (``"01.lif_step"``: the function ``lif_step`` of
     ``notebooks/solutions/nb01.py``)."""
     module, func = name.split(".")
-    path = SOLUTIONS / f"nb{module}.py"
-    if not path.is_file():  # an installed package ships no solutions: only the repository holds them
-        raise UsageError(f"the reference solutions are not at {SOLUTIONS}: they are in the repository's "
-                         f"notebooks/solutions/ folder only; set {ENV} to a checkout's notebooks/")
+    path = solutions_file(module)
     spec = importlib.util.spec_from_file_location(f"popsan_solutions_nb{module}", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

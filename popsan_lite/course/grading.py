@@ -33,7 +33,7 @@ import nbformat
 from ..rl.config import UsageError
 from ..rl.runs import atomic_write_bytes
 from .exercises import CHECKERS, ExerciseError
-from .paths import SOLUTIONS
+from .paths import solutions_file
 
 EXERCISE_TAG = "exercise"
 CHECK_CALL = re.compile(r"""exercise\(\s*["'](\d\d)\.(\w+)["']""")
@@ -77,7 +77,7 @@ def solution_source(name: str) -> str:
     """The reference solution of exercise ``name`` as a student would hand it in: the imports and
     constants of its module in ``notebooks/solutions/`` and the function's source."""
     number, func = name.split(".")
-    text = (SOLUTIONS / f"nb{number}.py").read_text()
+    text = solutions_file(number).read_text()
     tree = ast.parse(text)
     setup = [ast.get_source_segment(text, n) for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom, ast.Assign))]
     body = next(ast.get_source_segment(text, n) for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == func)

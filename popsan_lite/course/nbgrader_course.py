@@ -37,7 +37,7 @@ import nbformat
 from ..rl.config import UsageError
 from .exercises import CHECKERS, ExerciseError
 from .grading import CHECK_CALL, exercise_cells, exercise_names, solution_source
-from .paths import NOTEBOOKS, SOLUTIONS
+from .paths import NOTEBOOKS, solutions_file
 
 BEGIN_SOLUTION, END_SOLUTION = "### BEGIN SOLUTION", "### END SOLUTION"
 BEGIN_HIDDEN, END_HIDDEN = "### BEGIN HIDDEN TESTS", "### END HIDDEN TESTS"
@@ -97,9 +97,6 @@ def write_course(dest, seed: int, numbers=None, force: bool = False) -> dict:
     notebooks ``numbers`` (default: all twelve). Returns what was written."""
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise UsageError(f"--seed must be a whole number, got {seed!r}")
-    if not SOLUTIONS.is_dir():
-        raise UsageError(f"the reference solutions are not at {SOLUTIONS}: the nbgrader source needs them, and only the "
-                         "repository's notebooks/solutions/ holds them (an installed package does not)")
     dest = Path(dest)
     if dest.exists() and not dest.is_dir():
         raise UsageError(f"{dest} is a file; give the folder that is (or will be) the nbgrader course")
@@ -108,6 +105,8 @@ def write_course(dest, seed: int, numbers=None, force: bool = False) -> dict:
     unknown = sorted(set(numbers) - set(all_numbers))
     if unknown:
         raise UsageError(f"no notebook numbered {', '.join(unknown)}; the notebooks are {', '.join(all_numbers)}")
+    for number in numbers:  # the source needs every notebook's solutions: one sentence where they are missing
+        solutions_file(number)
     written = []
     for number in numbers:
         path = next(NOTEBOOKS.glob(f"{number}_*.ipynb"))

@@ -72,3 +72,13 @@ def copy_notebooks(dest, force: bool = False) -> str:
         shutil.copy2(path, dest / path.name)
     return (f"copied {len(sources) - 1} notebooks and course.md from {NOTEBOOKS} into {dest}; "
             f"open them with `jupyter lab {dest}`")
+
+
+def solutions_file(number: str) -> Path:
+    """``notebooks/solutions/nbNN.py``, the reference solutions of notebook ``number``; one sentence where
+    they are missing (an installed package ships none: only the repository holds them)."""
+    path = SOLUTIONS / f"nb{number}.py"
+    if not path.is_file():
+        raise UsageError(f"the reference solutions are not at {SOLUTIONS}: they are in the repository's "
+                         f"notebooks/solutions/ folder only; set {ENV} to a checkout's notebooks/")
+    return path

@@ -108,10 +108,10 @@ class PPO(Agent):
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         logp = self.log_prob(self.actor_(mb["obs"]), mb["act"])
         loss = clipped_surrogate(logp, mb["logp"], adv, self.cfg.clip_ratio)
-        log_ratio = logp - mb["logp"]
-        ratio = torch.exp(log_ratio)
         entropy = (self.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
-        with torch.no_grad():
+        with torch.no_grad():  # the diagnostics need no graph
+            log_ratio = logp - mb["logp"]
+            ratio = torch.exp(log_ratio)
             info = {"actor_loss": loss.detach(), "entropy": entropy.detach(),
                     "approx_kl": ((ratio - 1.0) - log_ratio).mean(),  # Schulman's unbiased estimator
                     "clip_fraction": ((ratio - 1.0).abs() > self.cfg.clip_ratio).float().mean()}
