@@ -383,3 +383,36 @@ def test_ratesan_reads_each_action_from_one_neuron_as_tang_et_al_do():
     from popsan_lite.rl.config import TrainConfig
     old = {k: v for k, v in cfg.to_dict().items() if k != "rate_output"}  # a run folder from before the option
     assert TrainConfig.from_dict(old).rate_output == "pairs"
+
+
+def test_the_claims_are_tested_on_column_c_and_written_as_tables_a_reader_can_render(tmp_path):
+    """seeds.csv gives each seed's (b) and (c); comparisons.md tests the claims on (c) (the held-out
+    returns), the chip against the float network paired by seed; its table is well-formed markdown."""
+    from popsan_lite.study.report import read_seeds_csv
+
+    for seed, (best, held, chip) in zip((0, 10, 20), ((900.0, 700.0, 690.0), (800.0, 600.0, 610.0),
+                                                      (1000.0, 650.0, 630.0))):
+        p = write_run(tmp_path, f"p{seed}", "td3", "popsan", "Hopper-v5", seed, [(10, 100.0), (20, best)])
+        (p / "heldout.json").write_text(json.dumps({**made_from(p), "episodes": 10, "mean_return": held}))
+        (p / "loihi.json").write_text(json.dumps({**made_from(p), "timesteps": 5, "reset": "hard", "options": {},
+                                                  "loihi": {"mean_return": 1.0},
+                                                  "held_out": {"loihi": {"mean_return": chip}}}))
+        m = write_run(tmp_path, f"m{seed}", "td3", "mlp", "Hopper-v5", seed, [(10, best + 100)])
+        (m / "heldout.json").write_text(json.dumps({**made_from(m), "episodes": 10, "mean_return": held + seed}))
+    summary = write_report(tmp_path, tmp_path / "rep")
+    seeds = read_seeds_csv(tmp_path / "rep" / "seeds.csv", "c")
+    assert [v for _, v, _ in seeds[("TD3 PopSAN", "Hopper-v5")]] == [700.0, 600.0, 650.0]
+    assert [v for _, v, _ in read_seeds_csv(tmp_path / "rep" / "seeds.csv")[("TD3 PopSAN", "Hopper-v5")]] == \
+        [900.0, 800.0, 1000.0]  # (b): the best evaluation
+    md = (tmp_path / "rep" / "comparisons.md").read_text().splitlines()
+    header = next(i for i, line in enumerate(md) if line.startswith("| claim"))
+    assert md[header + 1] == "|---|---|---|---|---|---|---|---|---|"  # one separator cell per column
+    assert all(line.count("|") == 10 for line in md[header:])
+    rows = list(csv.DictReader(open(tmp_path / "rep" / "comparisons.csv")))
+    chip = next(r for r in rows if r["a"] == "TD3 PopSAN (5, H, Loihi)")
+    # paired differences chip - float: -10, +10, -20: mean -20/3, df 2
+    assert chip["test"] == "paired" and float(chip["difference"]) == pytest.approx(-20 / 3) and float(chip["df"]) == 2
+    actor = next(r for r in rows if r["b"] == "TD3 deep actor")
+    # (c): PopSAN 700, 600, 650 against the deep actor 700, 610, 670 (not (b): 900/800/1000 against 1000/900/1100)
+    assert actor["test"] == "Welch" and float(actor["difference"]) == pytest.approx(-10.0)
+    assert len(summary["comparisons"]) == 2 and all("over 2 tests" in line for line in summary["comparisons"])

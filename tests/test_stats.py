@@ -78,3 +78,27 @@ def test_without_rliable_the_across_task_statistics_say_what_to_install(monkeypa
         return real(name, *args, **kwargs)
     monkeypatch.setattr(builtins, "__import__", no_rliable)
     assert "popsan_lite[stats]" in stats.aggregate_across_tasks({"x": np.ones((2, 2))})["missing"]
+
+
+def test_paired_by_hand():
+    # differences a - b = 1, 2, 3: mean 2, sd 1, se 1/sqrt(3), t = 2 sqrt(3) on 2 df
+    c = stats.paired([11.0, 12.0, 13.0], [10.0, 10.0, 10.0], "chip", "T", "A", "B")
+    assert (c.difference, c.df, c.test) == (2.0, 2.0, "paired")
+    assert c.t == pytest.approx(2 * math.sqrt(3), rel=1e-12)
+    assert c.p == pytest.approx(2 * st.t.sf(2 * math.sqrt(3), 2), rel=1e-9)  # 0.0742
+    half = st.t.ppf(0.975, 2) / math.sqrt(3)
+    assert (c.ci_low, c.ci_high) == (pytest.approx(2 - half), pytest.approx(2 + half))
+    assert "paired t(2.0)" in c.sentence()
+    with pytest.raises(ValueError, match="same seeds"):
+        stats.paired([1.0, 2.0], [1.0, 2.0, 3.0])
+
+
+def test_a_paired_claim_matches_seeds_and_the_power_uses_the_differences():
+    claims = [("chip", "A", "B", "paired")]
+    values = {("A", "T"): [(0, 11.0, ""), (10, 12.0, ""), (20, 13.0, "")],
+              ("B", "T"): [(20, 10.0, ""), (0, 10.0, ""), (10, 10.0, ""), (30, 99.0, "")]}
+    (c,) = claim_comparisons(values, claims)
+    assert c.test == "paired" and c.n_a == 3 and c.difference == 2.0  # seed 30 has no pair: left out
+    # d = 2, sd 1: the paired t reaches 80% power at 5 pairs (the noncentral t, df n - 1)
+    assert stats.paired_power(2.0, 1.0, 4) < 0.8 <= stats.paired_power(2.0, 1.0, 5)
+    assert c.seeds_for_80_percent_power == 5

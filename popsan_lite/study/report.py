@@ -25,7 +25,13 @@ by (algorithm, variant, task) with seeds pooled, and writes
   comparable in kind, not to the digit).
 * ``runs.csv``: every run folder the table is made of, with its steps, best return, commit and
   the command that trained it; ``seeds.csv``: per method, task and seed, the value that seed
-  contributes to statistic (b) (its best evaluation, or its converted / deployed return).
+  contributes to statistic (b) (its best evaluation, or its converted / deployed return) and to
+  statistic (c) (``held_out``).
+* ``comparisons.md`` and ``.csv``: the paper's claims (``CLAIMS``) tested on statistic (c), per
+  claim and task: the difference of means with its 95% interval, Welch's t, its degrees of freedom,
+  the two-sided p and Holm's correction over all of them (``study/stats.py``); ``across_tasks.md``
+  (with the ``stats`` extra): rliable's IQM of (c) normalised by the paper's PopSAN score of each
+  task, and the probability of improvement of each claim's pair.
 * ``curves_<algo>_<task>.png``: Fig. 3/4/5-style curves, every variant of one algorithm on one
   task, the across-seed mean with half a std shaded, smoothed by a centred moving average.
 * ``run_records/``: a record of every run folder the table is made of, at the same relative path:
@@ -310,56 +316,80 @@ NOTE = ("\n\n(a) *max of mean*: the maximum over evaluation steps of the across-
         "paper's numbers are gym -v3.\n")
 
 
-# The paper's claims about Table 1 / Fig. 4, as (claim, method a, method b): the family that the
-# comparisons table tests, per task, with Holm's correction over all of them (``study/stats.py``).
+# The paper's claims about Table 1 / Fig. 4, as (claim, method a, method b[, "paired"]): the family
+# that the comparisons table tests, per task, with Holm's correction over all of them
+# (``study/stats.py``). "paired": the two are one policy measured twice on the same episodes (the
+# chip and the float network), so the test is the paired t of the per-seed differences.
 CLAIMS = [
     ("PopSAN above RateSAN at T = 5", "TD3 PopSAN", "TD3 RateSAN (T=5)"),
     ("PopSAN above DNN-SNN (5, hard)", "TD3 PopSAN", "TD3 DNN-SNN (5, H, GPU)"),
     ("PopSAN above DNN-SNN (5, soft)", "TD3 PopSAN", "TD3 DNN-SNN (5, S, GPU)"),
     ("soft above hard reset (DNN-SNN, T = 5)", "TD3 DNN-SNN (5, S, GPU)", "TD3 DNN-SNN (5, H, GPU)"),
-    ("PopSAN on Loihi within a few percent of PopSAN", "TD3 PopSAN (5, H, Loihi)", "TD3 PopSAN"),
+    ("PopSAN on Loihi within a few percent of PopSAN", "TD3 PopSAN (5, H, Loihi)", "TD3 PopSAN", "paired"),
     ("PopSAN level with the deep actor", "TD3 PopSAN", "TD3 deep actor"),
 ]
 PAPER_POPSAN = "PopSAN (5, H, GPU)"  # the paper's score each task is normalised by for the across-task statistics
 
 
-def seed_values(agg: dict, deployed: dict) -> dict:
-    """(method, env) -> [(seed, value, run folder)]: what each seed contributes to statistic (b)
-    (its best evaluation over the steps every seed of its group reached) or its converted /
-    deployed return. ``agg`` and ``deployed``: what ``aggregate`` and ``deployed_results`` return."""
-    out = {(f"{algo.upper()} {label}", env): list(g["per_seed"]) for (algo, label, env), g in agg.items()}
-    out.update({(f"{algo.upper()} {label}", env): list(per_seed)
+STATISTICS = {"b": "mean of best", "c": "held-out"}  # the per-seed statistics a test across seeds can use
+
+
+def seed_values(agg: dict, deployed: dict, statistic: str = "b") -> dict:
+    """(method, env) -> [(seed, value, run folder)]: what each seed contributes to one statistic.
+    ``statistic="b"``: its best evaluation over the steps every seed of its group reached, or its
+    converted / deployed return on the evaluation episodes; ``"c"``: its best policy's return on
+    held-out episodes (seeds without a current held-out result are left out). ``agg`` and
+    ``deployed``: what ``aggregate`` and ``deployed_results`` return."""
+    if statistic not in STATISTICS:
+        raise ValueError(f"statistic must be one of {sorted(STATISTICS)}, got {statistic!r}")
+    if statistic == "b":
+        out = {(f"{algo.upper()} {label}", env): list(g["per_seed"]) for (algo, label, env), g in agg.items()}
+        out.update({(f"{algo.upper()} {label}", env): [p[:3] for p in per_seed]
+                    for (algo, label, _, env), per_seed in deployed.items()})
+        return out
+    out = {(f"{algo.upper()} {label}", env): list(g["held_out"]) for (algo, label, env), g in agg.items()}
+    out.update({(f"{algo.upper()} {label}", env): [(s, held, d) for s, _, d, held in per_seed if held is not None]
                 for (algo, label, _, env), per_seed in deployed.items()})
-    return out
+    return {k: v for k, v in out.items() if v}
 
 
-def read_seeds_csv(path) -> dict:
-    """A committed ``seeds.csv`` as ``seed_values`` returns it: (method, env) -> [(seed, value, run)]."""
+def read_seeds_csv(path, statistic: str = "b") -> dict:
+    """A committed ``seeds.csv`` as ``seed_values`` returns it: (method, env) -> [(seed, value, run)],
+    ``value`` the seed's statistic (b) (``value`` column) or (c) (``held_out`` column; blank: none)."""
+    column = {"b": "value", "c": "held_out"}[statistic]
     out = defaultdict(list)
     with open(path) as f:
         for row in csv.DictReader(f):
-            out[(row["method"], row["env"])].append((int(row["seed"]), float(row["value"]), row["run"]))
+            if row.get(column):
+                out[(row["method"], row["env"])].append((int(row["seed"]), float(row[column]), row["run"]))
     return dict(out)
 
 
 def claim_comparisons(values: dict, claims=None) -> list:
-    """Welch's test of every claim on every task where both methods have at least 2 seeds, Holm over
-    them all (one family). ``values``: ``seed_values``'s (method, env) -> [(seed, value, ...)]."""
+    """Welch's test of every claim on every task where both methods have at least 2 seeds (a
+    "paired" claim: the paired t test over the seeds both have), Holm over them all (one family).
+    ``values``: ``seed_values``'s (method, env) -> [(seed, value, ...)]."""
     from . import stats
 
     envs = sorted({env for _, env in values})
     tests = []
-    for claim, a, b in claims or CLAIMS:
+    for claim, a, b, *how in claims or CLAIMS:
         for env in envs:
             va, vb = values.get((a, env), []), values.get((b, env), [])
-            if len(va) >= 2 and len(vb) >= 2:
+            if how == ["paired"]:
+                da, db = {v[0]: v[1] for v in va}, {v[0]: v[1] for v in vb}
+                both = sorted(set(da) & set(db))
+                if len(both) >= 2:
+                    tests.append(stats.paired([da[s] for s in both], [db[s] for s in both], claim, env, a, b))
+            elif len(va) >= 2 and len(vb) >= 2:
                 tests.append(stats.welch([v[1] for v in va], [v[1] for v in vb], claim, env, a, b))
     return stats.correct(tests)
 
 
-def across_tasks(values: dict, reps: int = 2000) -> dict:
+def across_tasks(values: dict, reps: int = 2000, claims=None) -> dict:
     """IQM and probability of improvement over tasks (rliable), scores normalised by the paper's
-    PopSAN score of each task; only methods with the same seeds on every task."""
+    PopSAN score of each task; only methods with the same seeds on every task. The probability of
+    improvement is given for each claim's pair (``CLAIMS``) that has scores."""
     from . import stats
 
     envs = sorted({env for _, env in values if PAPER_TABLE1[PAPER_POPSAN].get(env.split("-")[0])})
@@ -370,16 +400,22 @@ def across_tasks(values: dict, reps: int = 2000) -> dict:
         if len(envs) >= 2 and len(seeds) >= 2:
             scores[method] = np.array([[p[s] / PAPER_TABLE1[PAPER_POPSAN][env.split("-")[0]][0]
                                         for p, env in zip(per_env, envs)] for s in sorted(seeds)])
-    return {"tasks": envs, **stats.aggregate_across_tasks(scores, reps)} if scores else {"tasks": envs}
+    pairs = [(a, b) for _, a, b, *_ in claims or CLAIMS if a in scores and b in scores]
+    return {"tasks": envs, **stats.aggregate_across_tasks(scores, reps, pairs=pairs)} if scores else {"tasks": envs}
 
 
 def per_seed_rows(agg: dict, deployed: dict, root) -> list[list]:
-    """One row per (method, task, seed) of the table: the value that seed contributes, i.e. its best
-    evaluation (statistic (b); over the steps every seed of its group reached) or its converted /
-    deployed return, and the run folder it comes from; for significance tests across seeds.
-    ``agg`` and ``deployed``: what ``aggregate`` and ``deployed_results`` return."""
-    rows = [[method, env, seed, f"{v:.1f}", Path(d).relative_to(root).as_posix()]
-            for (method, env), per_seed in seed_values(agg, deployed).items() for seed, v, d, *_ in per_seed]
+    """One row per (method, task, seed) of the table: the value that seed contributes to statistic
+    (b) (its best evaluation over the steps every seed of its group reached, or its converted /
+    deployed return on the evaluation episodes), to statistic (c) (its best policy on held-out
+    episodes; blank where it has none), and the run folder it comes from; for significance tests
+    across seeds. ``agg`` and ``deployed``: what ``aggregate`` and ``deployed_results`` return."""
+    held = {(method, env, seed): v for (method, env), per_seed in seed_values(agg, deployed, "c").items()
+            for seed, v, _ in per_seed}
+    rows = [[method, env, seed, f"{v:.1f}",
+             f"{held[(method, env, seed)]:.1f}" if (method, env, seed) in held else "",
+             Path(d).relative_to(root).as_posix()]
+            for (method, env), per_seed in seed_values(agg, deployed).items() for seed, v, d in per_seed]
     return sorted(rows, key=lambda r: (r[0], r[1], r[2]))
 
 
@@ -432,6 +468,33 @@ def smooth(y: np.ndarray, window: int = 3) -> np.ndarray:
     return np.array([y[max(0, i - half):i + half + 1].mean() for i in range(len(y))])
 
 
+def comparisons_markdown(tests: list) -> str:
+    """``comparisons.md``: one row per claim and task, the statistic each test used named in the title."""
+    lines = [f"# The paper's claims, tested (statistic (c), held-out returns per seed; Holm over {len(tests)} tests)",
+             "", "Welch's t unless the test says paired (the chip and the float network: one policy per seed, on "
+             "the same held-out episodes).", "",
+             "| claim | task | seeds | difference (95% CI) | test | t (df) | p | Holm p | finding |", "|" + "---|" * 9]
+    lines += [f"| {t.claim} | {t.env} | {t.n_a} vs {t.n_b} | {t.difference:+.0f} ({t.ci_low:+.0f} to {t.ci_high:+.0f}) | "
+              f"{t.test} | {t.t:.2f} ({t.df:.1f}) | {t.p:.3g} | {t.p_holm:.3g} | {t.verdict()} |" for t in tests]
+    return "\n".join(lines) + "\n"
+
+
+def across_tasks_markdown(across: dict) -> str:
+    """``across_tasks.md``: rliable's IQM per method and the probability of improvement per claim."""
+    tasks = ", ".join(across["tasks"])
+    lines = [f"# Across tasks ({tasks}): statistic (c), normalised by the paper's PopSAN score of each task",
+             "", "Interquartile mean over every (seed, task) score, with its 95% stratified-bootstrap interval "
+             "(Agarwal et al. 2021, `rliable`).", "", "| method | IQM | 95% CI |", "|---|---|---|"]
+    lines += [f"| {m} | {p:.3f} | {lo:.3f} to {hi:.3f} |"
+              for m, (p, lo, hi) in sorted(across["iqm"].items(), key=lambda kv: -kv[1][0])]
+    lines += ["", "Probability of improvement P(X > Y): the chance that X scores above Y on a task drawn at random, "
+              "over pairs of their seeds, with its 95% stratified-bootstrap interval; 0.5 is no difference.", "",
+              "| X | Y | P(X > Y) | 95% CI |", "|---|---|---|---|"]
+    lines += [f"| {x} | {y} | {p:.2f} | {lo:.2f} to {hi:.2f} |"
+              for (x, y), (p, lo, hi) in across["probability_of_improvement"].items()]
+    return "\n".join(lines) + "\n"
+
+
 def write_report(root, out, window: int = 3) -> dict:
     from matplotlib.figure import Figure  # object API: leaves the caller's backend alone
 
@@ -465,22 +528,25 @@ def write_report(root, out, window: int = 3) -> dict:
     atomic_write_bytes(out / "runs.csv", buf.getvalue().encode())
     buf = io.StringIO()  # what each seed contributes to each cell
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["method", "env", "seed", "value", "run"])
+    writer.writerow(["method", "env", "seed", "value", "held_out", "run"])
     writer.writerows(per_seed_rows(agg, deployed, root))
     atomic_write_bytes(out / "seeds.csv", buf.getvalue().encode())
     write_records(runs, root, out / RECORDS)
-    tests = claim_comparisons(seed_values(agg, deployed))  # the paper's claims, with Holm over all of them
+    # the paper's claims, tested on the headline statistic (c), with Holm over all of them
+    values = seed_values(agg, deployed, "c")
+    tests = claim_comparisons(values)
+    for name in ("comparisons.csv", "comparisons.md", "across_tasks.md"):
+        (out / name).unlink(missing_ok=True)  # never leave an earlier report's tests beside this table
     if tests:
         buf = io.StringIO()
         writer = csv.DictWriter(buf, fieldnames=list(tests[0].row()), lineterminator="\n")
         writer.writeheader()
         writer.writerows(t.row() for t in tests)
         atomic_write_bytes(out / "comparisons.csv", buf.getvalue().encode())
-        lines = [f"# The paper's claims, tested (statistic (b), per-seed values; Welch, Holm over {len(tests)} tests)",
-                 "", "| claim | task | difference (95% CI) | Welch t (df) | p | Holm p | finding |", "|---|" * 7]
-        lines += [f"| {t.claim} | {t.env} | {t.difference:+.0f} ({t.ci_low:+.0f} to {t.ci_high:+.0f}) | "
-                  f"{t.t:.2f} ({t.df:.1f}) | {t.p:.3g} | {t.p_holm:.3g} | {t.verdict()} |" for t in tests]
-        atomic_write_bytes(out / "comparisons.md", ("\n".join(lines) + "\n").encode())
+        atomic_write_bytes(out / "comparisons.md", comparisons_markdown(tests).encode())
+    across = across_tasks(values)
+    if "iqm" in across:
+        atomic_write_bytes(out / "across_tasks.md", across_tasks_markdown(across).encode())
     figures = []
     for algo, env in sorted({(k[0], k[2]) for k in agg}):
         fig = Figure(figsize=(6.5, 3.8))
@@ -503,5 +569,8 @@ def write_report(root, out, window: int = 3) -> dict:
         figures.append(str(path))
     return {"runs": len(runs), "groups": len(agg),
             "skipped": [{"path": str(p), "reason": reason} for p, reason in skipped],
-            "comparisons": [t.sentence() for t in tests], "table_csv": str(out / "table1.csv"), "seeds_csv": str(out / "seeds.csv"),
+            "comparisons": [t.sentence() for t in tests],
+            "across_tasks": across.get("missing") or (str(out / "across_tasks.md") if "iqm" in across else
+                                                      "fewer than 2 tasks with the paper's score and 2 common seeds"),
+            "table_csv": str(out / "table1.csv"), "seeds_csv": str(out / "seeds.csv"),
             "table_md": str(out / "table1.md"), "figures": figures}

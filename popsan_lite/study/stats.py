@@ -23,7 +23,9 @@ from scipy import stats
 
 @dataclass
 class Comparison:
-    """Method ``a`` against method ``b`` on one task, per-seed values (Welch's two-sample test)."""
+    """Method ``a`` against method ``b`` on one task, per-seed values: Welch's two-sample test, or
+    (``test="paired"``) the paired t test of per-seed differences, where both are measured on the
+    same seeds (one policy on a chip and in float, on the same episodes)."""
 
     claim: str
     env: str
@@ -34,14 +36,19 @@ class Comparison:
     mean_a: float
     mean_b: float
     difference: float  # mean_a - mean_b
-    ci_low: float  # 95% confidence interval of the difference (Welch)
+    ci_low: float  # 95% confidence interval of the difference (Welch, or of the mean paired difference)
     ci_high: float
     t: float
-    df: float  # Welch-Satterthwaite
+    df: float  # Welch-Satterthwaite; n - 1 for a paired test
     p: float  # two-sided
     p_holm: float = math.nan  # Holm-adjusted over the family the comparison was tested in
     family: int = 1  # how many comparisons that family holds
     seeds_for_80_percent_power: int | None = None  # per method, at the measured means and spreads
+    test: str = "Welch"  # or "paired"
+
+    @property
+    def label(self) -> str:
+        return "Welch t" if self.test == "Welch" else "paired t"
 
     def verdict(self, alpha: float = 0.05) -> str:
         """The finding in words: a direction at ``alpha`` after Holm, or "not detected at n seeds"."""
@@ -57,7 +64,7 @@ class Comparison:
     def sentence(self) -> str:
         """Difference, interval, t, df and p, as a results section writes them."""
         return (f"{self.a} - {self.b} on {self.env}: {self.difference:+.0f} (95% CI {self.ci_low:+.0f} to "
-                f"{self.ci_high:+.0f}), Welch t({self.df:.1f}) = {self.t:.2f}, p = {self.p:.3g}, "
+                f"{self.ci_high:+.0f}), {self.label}({self.df:.1f}) = {self.t:.2f}, p = {self.p:.3g}, "
                 f"Holm-adjusted p = {self.p_holm:.3g}: {self.verdict()}")
 
     def row(self) -> dict:
@@ -76,6 +83,37 @@ def welch(a, b, claim: str = "", env: str = "", name_a: str = "a", name_b: str =
                       float(a.mean() - b.mean()), float(ci.low), float(ci.high), float(res.statistic),
                       float(res.df), float(res.pvalue),
                       seeds_for_80_percent_power=seeds_for_power(a, b))
+
+
+def paired(a, b, claim: str = "", env: str = "", name_a: str = "a", name_b: str = "b",
+           confidence: float = 0.95) -> Comparison:
+    """The paired t test of mean(a - b) = 0, ``a[i]`` and ``b[i]`` measured on the same seed, with
+    the interval of the mean difference (``scipy.stats.ttest_rel``); its power estimate takes the
+    measured mean and spread of the differences as the truth."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if len(a) != len(b) or len(a) < 2:
+        raise ValueError(f"a paired test needs the same seeds, at least 2, for both methods; got {len(a)} and {len(b)}")
+    d = a - b
+    if np.all(d == d[0]):  # no spread: t is undefined; the difference is exact (0 or not)
+        t, p, low, high = (math.nan, 1.0, d[0], d[0]) if d[0] == 0 else (math.copysign(math.inf, d[0]), 0.0, d[0], d[0])
+    else:
+        res = stats.ttest_rel(a, b)
+        ci = res.confidence_interval(confidence)
+        t, p, low, high = float(res.statistic), float(res.pvalue), float(ci.low), float(ci.high)
+    need = None
+    if d.mean() != 0 and d.std(ddof=1) > 0:
+        need = next((n for n in range(2, 1001) if paired_power(d.mean(), d.std(ddof=1), n) >= 0.8), None)
+    return Comparison(claim, env, name_a, name_b, len(a), len(b), float(a.mean()), float(b.mean()),
+                      float(d.mean()), float(low), float(high), t, float(len(a) - 1), p,
+                      seeds_for_80_percent_power=need, test="paired")
+
+
+def paired_power(diff: float, sd: float, n: int, alpha: float = 0.05) -> float:
+    """Power of the two-sided paired t test with n pairs, for a true mean difference ``diff`` whose
+    per-pair spread is ``sd``."""
+    df, ncp = n - 1, abs(diff) / (sd / math.sqrt(n))
+    crit = stats.t.ppf(1 - alpha / 2, df)
+    return float(stats.nct.sf(crit, df, ncp) + stats.nct.cdf(-crit, df, ncp))
 
 
 def holm(pvalues) -> list[float]:
@@ -124,9 +162,10 @@ def seeds_for_power(a, b, power: float = 0.8, alpha: float = 0.05, most: int = 1
     return None
 
 
-def aggregate_across_tasks(scores: dict, reps: int = 2000, seed: int = 0) -> dict:
+def aggregate_across_tasks(scores: dict, reps: int = 2000, seed: int = 0, pairs=None) -> dict:
     """Interquartile mean over (seed, task) of each method's normalised scores, with 95%
-    stratified-bootstrap intervals, and the probability of improvement of every pair, by rliable.
+    stratified-bootstrap intervals, and the probability of improvement of each pair (``pairs``:
+    (x, y) method names; every ordered pair if None), by rliable.
 
     ``scores``: method -> array (seeds, tasks) of normalised scores, tasks in one order for all.
     Returns {"iqm": {method: (point, low, high)}, "probability_of_improvement": {(x, y): (point,
@@ -142,8 +181,9 @@ def aggregate_across_tasks(scores: dict, reps: int = 2000, seed: int = 0) -> dic
                                                    reps=reps)
     iqm = {k: (float(points[k][0]), float(intervals[k][0, 0]), float(intervals[k][1, 0])) for k in scores}
     names = list(scores)
-    pairs = {f"{x}\x1f{y}": (scores[x], scores[y]) for x in names for y in names if x != y}
-    poi_points, poi_intervals = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps)
+    wanted = pairs if pairs is not None else [(x, y) for x in names for y in names if x != y]
+    both = {f"{x}\x1f{y}": (scores[x], scores[y]) for x, y in wanted}
+    poi_points, poi_intervals = rly.get_interval_estimates(both, metrics.probability_of_improvement, reps=reps)
     flat = lambda a: np.ravel(a).astype(float)
-    poi = {tuple(k.split("\x1f")): (flat(poi_points[k])[0], *flat(poi_intervals[k])[:2]) for k in pairs}
+    poi = {tuple(k.split("\x1f")): (flat(poi_points[k])[0], *flat(poi_intervals[k])[:2]) for k in both}
     return {"iqm": iqm, "probability_of_improvement": poi}
