@@ -102,3 +102,21 @@ def test_a_paired_claim_matches_seeds_and_the_power_uses_the_differences():
     # d = 2, sd 1: the paired t reaches 80% power at 5 pairs (the noncentral t, df n - 1)
     assert stats.paired_power(2.0, 1.0, 4) < 0.8 <= stats.paired_power(2.0, 1.0, 5)
     assert c.seeds_for_80_percent_power == 5
+
+
+def test_across_tasks_normalises_by_the_papers_popsan_score_and_pairs_the_claims():
+    pytest.importorskip("rliable")
+    from popsan_lite.study.report import across_tasks, across_tasks_markdown
+
+    values = {("TD3 PopSAN", "HalfCheetah-v5"): [(0, 10729.0, ""), (10, 10729.0, "")],
+              ("TD3 PopSAN", "Hopper-v5"): [(0, 3599.0, ""), (10, 3599.0, "")],
+              ("TD3 RateSAN (T=5)", "HalfCheetah-v5"): [(0, 5364.5, ""), (10, 5364.5, "")],
+              ("TD3 RateSAN (T=5)", "Hopper-v5"): [(0, 1799.5, ""), (10, 1799.5, "")],
+              ("TD3 deep actor", "Hopper-v5"): [(0, 1.0, ""), (10, 2.0, "")]}  # one task only: not pooled
+    out = across_tasks(values, reps=100)
+    assert out["tasks"] == ["HalfCheetah-v5", "Hopper-v5"] and set(out["iqm"]) == {"TD3 PopSAN", "TD3 RateSAN (T=5)"}
+    assert out["iqm"]["TD3 PopSAN"][0] == pytest.approx(1.0) and out["iqm"]["TD3 RateSAN (T=5)"][0] == pytest.approx(0.5)
+    assert list(out["probability_of_improvement"]) == [("TD3 PopSAN", "TD3 RateSAN (T=5)")]  # the one claim with scores
+    assert out["probability_of_improvement"][("TD3 PopSAN", "TD3 RateSAN (T=5)")][0] == pytest.approx(1.0)
+    md = across_tasks_markdown(out)
+    assert "| TD3 PopSAN | 1.000 | 1.000 to 1.000 |" in md and "| TD3 PopSAN | TD3 RateSAN (T=5) | 1.00 |" in md
