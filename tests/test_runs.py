@@ -478,7 +478,7 @@ def test_every_field_has_one_kind_and_only_method_fields_label_a_variant():
     base = make_config("td3", "popsan", "Hopper-v5")
     changed = {"steps": 5, "seed": 3, "eval_every": 7, "eval_episodes": 2, "max_ep_len": 50, "replay_size": 999,
                "start_steps": 11, "update_after": 12, "threads": 2, "metrics_every": 3}
-    assert set(changed) | {"device", "version", "commit", "command"} == set(NOT_A_VARIANT)
+    assert set(changed) | {"device", "version", "commit", "command", "resumed"} == set(NOT_A_VARIANT)
     for name, value in changed.items():
         assert variant(make_config("td3", "popsan", "Hopper-v5", **{name: value})) == variant(base), name
     assert variant(make_config("td3", "popsan", "Hopper-v5", timesteps=15)) != variant(base)

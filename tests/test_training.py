@@ -128,6 +128,28 @@ def test_resume_after_a_crash_equals_an_uninterrupted_run(algo, actor, crash_at,
     assert rows(tmp_path / "cut") == rows(tmp_path / "full")
 
 
+def test_a_resumed_run_records_each_resume_and_the_report_lists_it(tmp_path, monkeypatch):
+    """config.json keeps the commit that started the run and, per resume, the step it continued from
+    and the commit that continued it; a finished run rerun with --resume adds nothing; runs.csv and
+    table1.md say so."""
+    from popsan_lite.rl import train as train_module
+    from popsan_lite.study.report import write_report
+
+    train(tiny("td3", "mlp", steps=600, eval_every=300), tmp_path / "r", progress=False)
+    started = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert started["resumed"] is None
+    monkeypatch.setattr(train_module, "git_commit", lambda: "c0ffee")
+    train(None, tmp_path / "r", resume=True, steps=900, progress=False)
+    train(None, tmp_path / "r", resume=True, progress=False)  # already at its 900 steps: nothing to record
+    cfg = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert cfg["commit"] == started["commit"] and cfg["steps"] == 900
+    assert [(r["step"], r["commit"]) for r in cfg["resumed"]] == [(600, "c0ffee")]
+    write_report(tmp_path, tmp_path / "rep")
+    (row,) = list(csv.DictReader(open(tmp_path / "rep" / "runs.csv")))
+    assert row["resumed"] == "from step 600 at c0ffee" and row["steps"] == "900"
+    assert "1 of them resumed at `c0ffee`" in (tmp_path / "rep" / "table1.md").read_text()
+
+
 def test_resume_after_kill_9(tmp_path):
     args = [sys.executable, "-m", "popsan_lite", "train", "--algo", "td3", "--actor", "mlp", "--env",
             "Pendulum-v1", "--steps", "1500", "--start-steps", "200", "--update-after", "200",

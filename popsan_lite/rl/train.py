@@ -81,6 +81,8 @@ def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = T
         torch.manual_seed(cfg.seed)
         if not resume:
             cfg.version, cfg.commit, cfg.command = __version__, git_commit(), command
+        elif int(ckpt["step"]) < cfg.steps:  # a run trained by more than one commit says so, with the step of each
+            cfg.resumed = [*(cfg.resumed or []), {"step": int(ckpt["step"]), "commit": git_commit(), "version": __version__}]
         eval_env = make_env(cfg.env, cfg.max_ep_len)
         spec = env_spec(eval_env)
         agent = build_agent(cfg, spec)

@@ -132,7 +132,9 @@ def read_run(folder: Path) -> dict:
         raise ValueError(f"{PROGRESS} cannot be read ({type(exc).__name__})") from None
     if not rows:
         raise ValueError(f"{PROGRESS} has no evaluation yet (header only or empty)")
-    return {"dir": folder, "cfg": cfg, "rows": rows, "commit": raw.get("commit") or "", "command": raw.get("command") or ""}
+    resumed = [(int(r["step"]), str(r.get("commit") or "unrecorded")) for r in (raw.get("resumed") or [])]
+    return {"dir": folder, "cfg": cfg, "rows": rows, "commit": raw.get("commit") or "", "command": raw.get("command") or "",
+            "resumed": resumed}
 
 
 def attach_held_out(runs: list, skipped: list | None = None) -> None:
@@ -420,11 +422,16 @@ def per_seed_rows(agg: dict, deployed: dict, root) -> list[list]:
 
 
 def provenance(runs: list[dict], root) -> str:
-    """The table's last lines: how many run folders, and the commit(s) that trained them."""
+    """The table's last lines: how many run folders, and the commit(s) that trained them, resumed
+    runs' later commits included (``runs.csv`` says which run continued from which step)."""
     commits = sorted({r["commit"] or "unrecorded" for r in runs})
+    later = sorted({c for r in runs for _, c in r.get("resumed", [])} - set(commits))
+    resumed = sum(bool(r.get("resumed")) for r in runs)
     return (f"\nMade from {len(runs)} run folders under `{Path(root).name}` (each listed in `runs.csv` with "
             f"the command that trained it), trained at commit{'s' if len(commits) > 1 else ''} "
-            + ", ".join(f"`{c}`" for c in commits) + ".\n")
+            + ", ".join(f"`{c}`" for c in commits)
+            + (f"; {resumed} of them resumed" + (" at " + ", ".join(f"`{c}`" for c in later) if later else "")
+               + " (`runs.csv`, column `resumed`)" if resumed else "") + ".\n")
 
 
 def write_records(runs: list[dict], root, dest) -> int:
@@ -520,11 +527,12 @@ def write_report(root, out, window: int = 3) -> dict:
     atomic_write_bytes(out / "table1.md", ("\n".join(md) + NOTE + provenance(runs, root) + left_out).encode())
     buf = io.StringIO()  # every run folder the table is made of, and what trained it
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["run", "algo", "actor", "env", "seed", "steps", "best_return", "commit", "command"])
+    writer.writerow(["run", "algo", "actor", "env", "seed", "steps", "best_return", "commit", "resumed", "command"])
     for r in runs:
         best = max(row["mean_return"] for row in r["rows"])
         writer.writerow([r["dir"].relative_to(root).as_posix(), r["cfg"].algo, r["cfg"].actor, r["cfg"].env,
-                         r["cfg"].seed, int(r["rows"][-1]["step"]), f"{best:.1f}", r["commit"], r["command"]])
+                         r["cfg"].seed, int(r["rows"][-1]["step"]), f"{best:.1f}", r["commit"],
+                         "; ".join(f"from step {step} at {commit}" for step, commit in r["resumed"]), r["command"]])
     atomic_write_bytes(out / "runs.csv", buf.getvalue().encode())
     buf = io.StringIO()  # what each seed contributes to each cell
     writer = csv.writer(buf, lineterminator="\n")
