@@ -333,7 +333,7 @@ CLAIMS = [
 PAPER_POPSAN = "PopSAN (5, H, GPU)"  # the paper's score each task is normalised by for the across-task statistics
 
 
-STATISTICS = {"b": "mean of best", "c": "held-out"}  # the per-seed statistics a test across seeds can use
+STATISTICS = {"b": "value", "c": "held_out"}  # the per-seed statistics a test can use, and their seeds.csv column
 
 
 def seed_values(agg: dict, deployed: dict, statistic: str = "b") -> dict:
@@ -358,7 +358,7 @@ def seed_values(agg: dict, deployed: dict, statistic: str = "b") -> dict:
 def read_seeds_csv(path, statistic: str = "b") -> dict:
     """A committed ``seeds.csv`` as ``seed_values`` returns it: (method, env) -> [(seed, value, run)],
     ``value`` the seed's statistic (b) (``value`` column) or (c) (``held_out`` column; blank: none)."""
-    column = {"b": "value", "c": "held_out"}[statistic]
+    column = STATISTICS[statistic]
     out = defaultdict(list)
     with open(path) as f:
         for row in csv.DictReader(f):
@@ -536,7 +536,7 @@ def write_report(root, out, window: int = 3) -> dict:
     atomic_write_bytes(out / "runs.csv", buf.getvalue().encode())
     buf = io.StringIO()  # what each seed contributes to each cell
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["method", "env", "seed", "value", "held_out", "run"])
+    writer.writerow(["method", "env", "seed", STATISTICS["b"], STATISTICS["c"], "run"])
     writer.writerows(per_seed_rows(agg, deployed, root))
     atomic_write_bytes(out / "seeds.csv", buf.getvalue().encode())
     write_records(runs, root, out / RECORDS)

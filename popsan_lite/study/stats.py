@@ -100,9 +100,8 @@ def paired(a, b, claim: str = "", env: str = "", name_a: str = "a", name_b: str 
         res = stats.ttest_rel(a, b)
         ci = res.confidence_interval(confidence)
         t, p, low, high = float(res.statistic), float(res.pvalue), float(ci.low), float(ci.high)
-    need = None
-    if d.mean() != 0 and d.std(ddof=1) > 0:
-        need = next((n for n in range(2, 1001) if paired_power(d.mean(), d.std(ddof=1), n) >= 0.8), None)
+    need = (fewest_seeds(lambda n: paired_power(d.mean(), d.std(ddof=1), n))
+            if d.mean() != 0 and d.std(ddof=1) > 0 else None)
     return Comparison(claim, env, name_a, name_b, len(a), len(b), float(a.mean()), float(b.mean()),
                       float(d.mean()), float(low), float(high), t, float(len(a) - 1), p,
                       seeds_for_80_percent_power=need, test="paired")
@@ -111,9 +110,19 @@ def paired(a, b, claim: str = "", env: str = "", name_a: str = "a", name_b: str 
 def paired_power(diff: float, sd: float, n: int, alpha: float = 0.05) -> float:
     """Power of the two-sided paired t test with n pairs, for a true mean difference ``diff`` whose
     per-pair spread is ``sd``."""
-    df, ncp = n - 1, abs(diff) / (sd / math.sqrt(n))
+    return t_test_power(n - 1, abs(diff) / (sd / math.sqrt(n)), alpha)
+
+
+def t_test_power(df: float, ncp: float, alpha: float = 0.05) -> float:
+    """Power of a two-sided t test at level ``alpha``: the chance that a noncentral t with ``df``
+    degrees of freedom and noncentrality ``ncp`` falls beyond the critical values."""
     crit = stats.t.ppf(1 - alpha / 2, df)
     return float(stats.nct.sf(crit, df, ncp) + stats.nct.cdf(-crit, df, ncp))
+
+
+def fewest_seeds(power_at, power: float = 0.8, most: int = 1000) -> int | None:
+    """The smallest n in 2..``most`` with ``power_at(n) >= power`` (None if there is none)."""
+    return next((n for n in range(2, most + 1) if power_at(n) >= power), None)
 
 
 def holm(pvalues) -> list[float]:
@@ -143,9 +152,7 @@ def welch_power(diff: float, sd_a: float, sd_b: float, n: int, alpha: float = 0.
     if va + vb == 0:
         return 1.0 if diff else alpha
     df = (va + vb) ** 2 / (va ** 2 / (n - 1) + vb ** 2 / (n - 1))
-    ncp = abs(diff) / math.sqrt(va + vb)
-    crit = stats.t.ppf(1 - alpha / 2, df)
-    return float(stats.nct.sf(crit, df, ncp) + stats.nct.cdf(-crit, df, ncp))
+    return t_test_power(df, abs(diff) / math.sqrt(va + vb), alpha)
 
 
 def seeds_for_power(a, b, power: float = 0.8, alpha: float = 0.05, most: int = 1000) -> int | None:
@@ -156,10 +163,7 @@ def seeds_for_power(a, b, power: float = 0.8, alpha: float = 0.05, most: int = 1
     diff, sa, sb = a.mean() - b.mean(), a.std(ddof=1), b.std(ddof=1)
     if diff == 0:
         return None
-    for n in range(2, most + 1):
-        if welch_power(diff, sa, sb, n, alpha) >= power:
-            return n
-    return None
+    return fewest_seeds(lambda n: welch_power(diff, sa, sb, n, alpha), power, most)
 
 
 def aggregate_across_tasks(scores: dict, reps: int = 2000, seed: int = 0, pairs=None) -> dict:
