@@ -252,8 +252,13 @@ def _report(p, argv):
     p.add_argument("--smooth", type=int, default=3, help="moving-average window of the curves")
 
     def run(args):
+        from .rl.artifacts import SWEEP_SPEC
         from .study.report import write_report
-        result = write_report(args.runs_dir, args.out, at_least_one(args.smooth, "--smooth"))
+        from .study.sweep import dry_run, load_spec
+        root = Path(args.runs_dir)  # a sweep's folder: its runs not done are named beside the table
+        pending = ([r for r in dry_run(load_spec(root / SWEEP_SPEC), root)["list"] if r["state"] != "done"]
+                   if (root / SWEEP_SPEC).is_file() else None)
+        result = write_report(root, args.out, at_least_one(args.smooth, "--smooth"), pending=pending)
         for s in result["skipped"]:
             print(f"left out {s['path']}: {s['reason']}", file=sys.stderr)
         return result

@@ -265,3 +265,34 @@ def test_a_post_table_adds_the_held_out_evaluation_to_every_row(tmp_path):
     spec.write_text('[posts]\nheldout = { episodes = 3 }\n[[row]]\nname = "a"\n')
     with pytest.raises(UsageError, match=r"unknown table\(s\) \['posts'\]"):
         sweep.load_spec(spec)
+
+
+def test_a_report_of_a_sweep_under_way_names_every_run_not_finished(tmp_path, capsys):
+    """A sweep's folder reported before the sweep ends: the table is made of the runs there, and
+    under it every run still training (its step of its budget), trained without a post-step's
+    result, or not started is named, so a partial table is never read as the budget's."""
+    import json
+
+    tasks = {t.name: t for t in sweep.expand(sweep.load_spec("smoke"))}
+    root = tmp_path / "s"
+    root.mkdir()
+    (root / "spec.toml").write_bytes(Path(sweep.load_spec("smoke")["sweep"]["path"]).read_bytes())
+    for name, last in (("td3-popsan/pendulum-v1/seed0", 300), ("td3-deep-actor/pendulum-v1/seed0", 150)):
+        folder = fake_trained_run(root, tasks[name])
+        (folder / "config.json").write_text(json.dumps(tasks[name].config().to_dict()))
+        (folder / "progress.csv").write_text("step,mean_return,std_return,episodes,wall_seconds\n"
+                                             + "".join(f"{s},-1000.0,0.0,1,1.0\n" for s in range(150, last + 1, 150)))
+    assert main(["report", str(root), "--out", str(tmp_path / "rep")]) == 0
+    unfinished = json.loads(capsys.readouterr().out)["unfinished"]
+    by_run = {u["run"]: u for u in unfinished}
+    assert by_run["td3-deep-actor/pendulum-v1/seed0"] == {"run": "td3-deep-actor/pendulum-v1/seed0", "state": "partial",
+                                                          "step": 150, "steps": 300}
+    assert by_run["td3-popsan/pendulum-v1/seed0"]["state"] == "trained"  # its simulated-Loihi result is missing
+    assert sorted(by_run) == sorted(tasks) and len(unfinished) == 6
+    md = (tmp_path / "rep" / "table1.md").read_text()
+    assert "**Not finished: 6 runs**" in md
+    assert "- `td3-deep-actor/pendulum-v1/seed0`: step 150 of 300" in md
+    assert "- `td3-popsan/pendulum-v1/seed1`: not started" in md
+    assert "- `td3-popsan/pendulum-v1/seed0`: trained; a post-step's result" in md
+    assert main(["report", str(root / "td3-popsan"), "--out", str(tmp_path / "rep2")]) == 0  # no spec: runs alone
+    assert [u["run"] for u in json.loads(capsys.readouterr().out)["unfinished"]] == []

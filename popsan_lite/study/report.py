@@ -46,7 +46,10 @@ It works with one seed or many, and leaves a cell empty where a group has no run
 it cannot read (a truncated ``config.json``, a damaged or empty ``progress.csv``) and a derived
 result that is damaged or stale (made from a policy file that has changed since:
 ``rl/artifacts.stale_reason``) are left out, each named with the reason in the result's
-``skipped`` list and in ``table1.md``, and every other run is reported.
+``skipped`` list and in ``table1.md``, and every other run is reported. Runs short of their budget
+(a sweep still under way) are reported too, and named under the table and in ``unfinished``: their
+cells are not yet the budget's. Given a sweep's ``pending`` runs (``report`` passes them when the
+folder holds the sweep's ``spec.toml``), its runs not started or missing a post-step are named too.
 """
 from __future__ import annotations
 
@@ -434,6 +437,33 @@ def provenance(runs: list[dict], root) -> str:
                + " (`runs.csv`, column `resumed`)" if resumed else "") + ".\n")
 
 
+def still_training(runs: list[dict], root, pending: list[dict] | None = None) -> list[dict]:
+    """The runs the table is not yet made of in full: those whose last evaluation is short of their
+    budget (a run evaluates at its last step), and, given a sweep's ``pending`` runs (its dry run's
+    rows not done: {"run", "state"}), those not started or missing a post-step's result."""
+    out = {r["dir"].relative_to(root).as_posix(): {"state": "partial", "step": int(r["rows"][-1]["step"]),
+                                                    "steps": r["cfg"].steps}
+           for r in runs if int(r["rows"][-1]["step"]) < r["cfg"].steps}
+    for p in pending or []:
+        out.setdefault(p["run"], {"state": p["state"]})
+    return [{"run": name, **info} for name, info in sorted(out.items())]
+
+
+STATES = {"new": "not started", "trained": "trained; a post-step's result (held-out, chip or conversion) is not written yet"}
+
+
+def still_training_markdown(unfinished: list[dict]) -> str:
+    """The warning under the table when some of its runs are not finished."""
+    if not unfinished:
+        return ""
+    lines = "".join(f"\n- `{u['run']}`: " + (f"step {u['step']:,} of {u['steps']:,}" if "step" in u
+                                              else STATES.get(u["state"], u["state"])) for u in unfinished)
+    return (f"\n\n**Not finished: {len(unfinished)} run{'s' if len(unfinished) > 1 else ''}**, so this table is not yet "
+            "the budget's: each group's (a) and (b) are over the steps all its seeds reached, a (c) is of the best "
+            "policy so far, and a run not started is in no cell. Rerun the sweep (or `train --resume`) to finish them, "
+            f"then this report.\n{lines}")
+
+
 def write_records(runs: list[dict], root, dest) -> int:
     """A record of each run under ``dest`` (same relative path as under ``root``): its config, its
     evaluations, its current derived results and the hashes of its policy files. ``dest`` is
@@ -502,7 +532,7 @@ def across_tasks_markdown(across: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(root, out, window: int = 3) -> dict:
+def write_report(root, out, window: int = 3, pending: list[dict] | None = None) -> dict:
     from matplotlib.figure import Figure  # object API: leaves the caller's backend alone
 
     root, out = Path(root), writable_dir(out, "report --out")
@@ -524,7 +554,9 @@ def write_report(root, out, window: int = 3) -> dict:
     md += ["| " + " | ".join(r[c] for c in columns) + " |" for r in rows]
     left_out = "".join(f"\n- `{Path(p).relative_to(root).as_posix()}`: {reason}" for p, reason in skipped)
     left_out = f"\nLeft out ({len(skipped)}):{left_out}\n" if skipped else ""
-    atomic_write_bytes(out / "table1.md", ("\n".join(md) + NOTE + provenance(runs, root) + left_out).encode())
+    unfinished = still_training(runs, root, pending)
+    atomic_write_bytes(out / "table1.md", ("\n".join(md) + still_training_markdown(unfinished) + NOTE
+                                           + provenance(runs, root) + left_out).encode())
     buf = io.StringIO()  # every run folder the table is made of, and what trained it
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(["run", "algo", "actor", "env", "seed", "steps", "best_return", "commit", "resumed", "command"])
@@ -575,7 +607,7 @@ def write_report(root, out, window: int = 3) -> dict:
         fig.savefig(b, format="png", dpi=100)
         atomic_write_bytes(path, b.getvalue())
         figures.append(str(path))
-    return {"runs": len(runs), "groups": len(agg),
+    return {"runs": len(runs), "groups": len(agg), "unfinished": unfinished,
             "skipped": [{"path": str(p), "reason": reason} for p, reason in skipped],
             "comparisons": [t.sentence() for t in tests],
             "across_tasks": across.get("missing") or (str(out / "across_tasks.md") if "iqm" in across else
