@@ -19,7 +19,6 @@ for running untrusted code, as with any autograder.
 from __future__ import annotations
 
 import ast
-import csv
 import io
 import json
 import os
@@ -31,7 +30,7 @@ from pathlib import Path
 import nbformat
 
 from ..rl.config import UsageError
-from ..rl.runs import atomic_write_bytes
+from ..rl.runs import atomic_write_csv
 from .exercises import CHECKERS, ExerciseError
 from .paths import solutions_file
 
@@ -202,19 +201,10 @@ def grade_folder(folder, seed: int, out: Path | None = None, timeout: float = TI
     grade_rows = [[student, *(marks[n][0] for n in exercises), sum(marks[n][0] for n in exercises), len(exercises)]
                   for student, marks in grades.items()]
     feedback_rows = [[student, name, *marks[name]] for student, marks in grades.items() for name in sorted(marks)]
-    _write_csv(out / "grades.csv", ["student", *exercises, "total", "out_of"], grade_rows)
-    _write_csv(out / "feedback.csv", ["student", "exercise", "points", "feedback"], feedback_rows)
+    atomic_write_csv(out / "grades.csv", ["student", *exercises, "total", "out_of"], grade_rows)
+    atomic_write_csv(out / "feedback.csv", ["student", "exercise", "points", "feedback"], feedback_rows)
     return {"exercises": exercises, "students": grades, "grades": str(out / "grades.csv"),
             "feedback": str(out / "feedback.csv")}
-
-
-def _write_csv(path: Path, header: list, rows: list) -> None:
-    """A CSV written atomically: an interrupted grading never leaves half a grade table."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    w.writerows(rows)
-    atomic_write_bytes(path, buf.getvalue().encode())
 
 
 def format_table(result: dict) -> str:

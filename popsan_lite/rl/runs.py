@@ -140,13 +140,18 @@ def write_json(path: Path, obj) -> None:
     atomic_write_bytes(path, (json.dumps(obj, indent=2) + "\n").encode())
 
 
-def write_progress(path: Path, rows: list[list]) -> None:
+def atomic_write_csv(path: Path, header: list, rows) -> None:
+    """A CSV (``\\n`` line ends) written whole or not at all (``atomic_write_bytes``)."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(PROGRESS_FIELDS)
-    for step, mean, std, episodes, wall in rows:
-        writer.writerow([int(step), f"{mean:.4f}", f"{std:.4f}", int(episodes), f"{wall:.2f}"])
+    writer.writerow(header)
+    writer.writerows(rows)
     atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def write_progress(path: Path, rows: list[list]) -> None:
+    atomic_write_csv(path, PROGRESS_FIELDS, ([int(step), f"{mean:.4f}", f"{std:.4f}", int(episodes), f"{wall:.2f}"]
+                                             for step, mean, std, episodes, wall in rows))
 
 
 def read_progress(path: Path) -> list[dict]:

@@ -75,7 +75,7 @@ from ..rl.artifacts import (
     stale_reason,
 )
 from ..rl.config import NOT_A_VARIANT, TrainConfig, UsageError, make_config
-from ..rl.runs import atomic_write_bytes, read_progress, writable_dir
+from ..rl.runs import atomic_write_bytes, atomic_write_csv, read_progress, writable_dir
 
 PAPER_TABLE1 = {  # paper Table 1, "Max average rewards over 10 models" (std across models)
     "PopSAN (5, H, GPU)": {"HalfCheetah": (10729, 644), "Hopper": (3599, 68), "Walker2d": (4995, 682), "Ant": (5416, 673)},
@@ -545,11 +545,7 @@ def write_report(root, out, window: int = 3, pending: list[dict] | None = None) 
         raise UsageError(f"no usable run folders (config.json + progress.csv) under {root}" + (f" ({why})" if why else ""))
     agg, deployed = aggregate(runs), deployed_results(runs, skipped)
     columns, rows = table(runs, agg, deployed)
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write_bytes(out / "table1.csv", buf.getvalue().encode())
+    atomic_write_csv(out / "table1.csv", columns, ([r[c] for c in columns] for r in rows))
     md = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     md += ["| " + " | ".join(r[c] for c in columns) + " |" for r in rows]
     left_out = "".join(f"\n- `{Path(p).relative_to(root).as_posix()}`: {reason}" for p, reason in skipped)
@@ -557,20 +553,13 @@ def write_report(root, out, window: int = 3, pending: list[dict] | None = None) 
     unfinished = still_training(runs, root, pending)
     atomic_write_bytes(out / "table1.md", ("\n".join(md) + still_training_markdown(unfinished) + NOTE
                                            + provenance(runs, root) + left_out).encode())
-    buf = io.StringIO()  # every run folder the table is made of, and what trained it
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["run", "algo", "actor", "env", "seed", "steps", "best_return", "commit", "resumed", "command"])
-    for r in runs:
-        best = max(row["mean_return"] for row in r["rows"])
-        writer.writerow([r["dir"].relative_to(root).as_posix(), r["cfg"].algo, r["cfg"].actor, r["cfg"].env,
-                         r["cfg"].seed, int(r["rows"][-1]["step"]), f"{best:.1f}", r["commit"],
-                         "; ".join(f"from step {step} at {commit}" for step, commit in r["resumed"]), r["command"]])
-    atomic_write_bytes(out / "runs.csv", buf.getvalue().encode())
-    buf = io.StringIO()  # what each seed contributes to each cell
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["method", "env", "seed", STATISTICS["b"], STATISTICS["c"], "run"])
-    writer.writerows(per_seed_rows(agg, deployed, root))
-    atomic_write_bytes(out / "seeds.csv", buf.getvalue().encode())
+    atomic_write_csv(  # every run folder the table is made of, and what trained it
+        out / "runs.csv", ["run", "algo", "actor", "env", "seed", "steps", "best_return", "commit", "resumed", "command"],
+        ([r["dir"].relative_to(root).as_posix(), r["cfg"].algo, r["cfg"].actor, r["cfg"].env, r["cfg"].seed,
+          int(r["rows"][-1]["step"]), f"{max(row['mean_return'] for row in r['rows']):.1f}", r["commit"],
+          "; ".join(f"from step {step} at {commit}" for step, commit in r["resumed"]), r["command"]] for r in runs))
+    atomic_write_csv(out / "seeds.csv", ["method", "env", "seed", STATISTICS["b"], STATISTICS["c"], "run"],
+                     per_seed_rows(agg, deployed, root))  # what each seed contributes to each cell
     write_records(runs, root, out / RECORDS)
     # the paper's claims, tested on the headline statistic (c), with Holm over all of them
     values = seed_values(agg, deployed, "c")
@@ -578,11 +567,7 @@ def write_report(root, out, window: int = 3, pending: list[dict] | None = None) 
     for name in ("comparisons.csv", "comparisons.md", "across_tasks.md"):
         (out / name).unlink(missing_ok=True)  # never leave an earlier report's tests beside this table
     if tests:
-        buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=list(tests[0].row()), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(t.row() for t in tests)
-        atomic_write_bytes(out / "comparisons.csv", buf.getvalue().encode())
+        atomic_write_csv(out / "comparisons.csv", list(tests[0].row()), (list(t.row().values()) for t in tests))
         atomic_write_bytes(out / "comparisons.md", comparisons_markdown(tests).encode())
     across = across_tasks(values)
     if "iqm" in across:
