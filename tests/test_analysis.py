@@ -416,3 +416,45 @@ def test_the_claims_are_tested_on_column_c_and_written_as_tables_a_reader_can_re
     # (c): PopSAN 700, 600, 650 against the deep actor 700, 610, 670 (not (b): 900/800/1000 against 1000/900/1100)
     assert actor["test"] == "Welch" and float(actor["difference"]) == pytest.approx(-10.0)
     assert len(summary["comparisons"]) == 2 and all("over 2 tests" in line for line in summary["comparisons"])
+
+
+def test_rows_trained_to_the_papers_budget_are_tested_against_its_numbers(tmp_path):
+    """against_paper.md: statistic (c) of a row whose every seed trained to 1M steps, against Table 1's
+    mean and std over 10 models (np.std: the test uses sqrt(10/9) of it); a row with a seed short of
+    the budget, or trained to another budget, is not tested; no such row, no file."""
+    from scipy import stats as st
+    full = dict(steps=1_000_000)
+    for i, (seed, held) in enumerate(((0, 11000.0), (10, 9000.0), (20, 10000.0))):
+        d = write_run(tmp_path, f"pop/seed{seed}", "td3", "popsan", "HalfCheetah-v5", seed,
+                      [(500_000, 8000.0), (1_000_000, 10500.0)], **full)
+        (d / "heldout.json").write_text(json.dumps({**made_from(d), "episodes": 10, "mean_return": held}))
+        (d / "loihi.json").write_text(json.dumps({**made_from(d), "timesteps": 5, "reset": "hard", "options": {},
+                                                  "loihi": {"mean_return": 1.0},
+                                                  "held_out": {"loihi": {"mean_return": held - 100.0 * i}}}))
+    for seed, last in ((0, 1_000_000), (10, 900_000)):  # one seed of the deep actor is short of its budget
+        d = write_run(tmp_path, f"mlp/seed{seed}", "td3", "mlp", "HalfCheetah-v5", seed, [(last, 1.0)], **full)
+        (d / "heldout.json").write_text(json.dumps({**made_from(d), "episodes": 10, "mean_return": 5.0 + seed}))
+    for seed in (0, 10):  # Hopper at a tenth of the budget: not the paper's experiment
+        d = write_run(tmp_path, f"hop/seed{seed}", "td3", "popsan", "Hopper-v5", seed, [(100_000, 1.0)], steps=100_000)
+        (d / "heldout.json").write_text(json.dumps({**made_from(d), "episodes": 10, "mean_return": 900.0 + seed}))
+    out = write_report(tmp_path, tmp_path / "rep")
+    rows = list(csv.DictReader(open(tmp_path / "rep" / "against_paper.csv")))
+    assert [(r["a"], r["env"]) for r in rows] == [("TD3 PopSAN", "HalfCheetah-v5"),
+                                                  ("TD3 PopSAN (5, H, Loihi)", "HalfCheetah-v5")]
+    pop = rows[0]
+    ref = st.ttest_ind_from_stats(10000.0, 1000.0, 3, 10729, 644 * math.sqrt(10 / 9), 10, equal_var=False)
+    assert float(pop["difference"]) == pytest.approx(-729.0)
+    assert float(pop["t"]) == pytest.approx(ref.statistic) and float(pop["p"]) == pytest.approx(ref.pvalue)
+    p0, p1 = sorted(float(r["p"]) for r in rows)  # Holm over these two: 2 p_min, then max(that, p_max)
+    assert sorted(float(r["p_holm"]) for r in rows) == pytest.approx([2 * p0, max(2 * p0, p1)])
+    loihi_mean = np.mean([11000.0, 8900.0, 9800.0])
+    assert float(rows[1]["mean_a"]) == pytest.approx(loihi_mean) and float(rows[1]["mean_b"]) == 10505
+    md = (tmp_path / "rep" / "against_paper.md").read_text()
+    assert "| TD3 PopSAN | HalfCheetah-v5 | 10000 (3 seeds) | 10729 (10) | -729 (" in md
+    assert f"| {100 * -729 / 10729:+.1f}% (" in md and "not detected at 3 seeds" in md
+    assert len(out["against_paper"]) == 2 and out["against_paper"][0].startswith("TD3 PopSAN - the paper on")
+    for d in ("pop/seed0", "pop/seed10", "pop/seed20"):
+        (tmp_path / d / "heldout.json").unlink()
+        (tmp_path / d / "loihi.json").unlink()
+    assert write_report(tmp_path, tmp_path / "rep")["against_paper"] == []
+    assert not (tmp_path / "rep" / "against_paper.md").exists()  # never an earlier report's tests beside this table

@@ -120,3 +120,21 @@ def test_across_tasks_normalises_by_the_papers_popsan_score_and_pairs_the_claims
     assert out["probability_of_improvement"][("TD3 PopSAN", "TD3 RateSAN (T=5)")][0] == pytest.approx(1.0)
     md = across_tasks_markdown(out)
     assert "| TD3 PopSAN | 1.000 | 1.000 to 1.000 |" in md and "| TD3 PopSAN | TD3 RateSAN (T=5) | 1.00 |" in md
+
+
+def test_welch_against_a_published_summary_is_welch_on_the_raw_values():
+    """A paper gives a mean, a std and its number of seeds: the test from those equals Welch's test
+    on any values with that mean and sample std (here the values themselves)."""
+    from popsan_lite.study.stats import welch, welch_against_summary
+    ours, theirs = [6000.0, 7000.0, 9500.0], np.array([10000.0, 11000.0, 10500.0, 9900.0, 12000.0])
+    raw = welch(ours, theirs)
+    summ = welch_against_summary(ours, theirs.mean(), theirs.std(ddof=1), len(theirs))
+    for field in ("difference", "ci_low", "ci_high", "t", "df", "p"):
+        assert getattr(summ, field) == pytest.approx(getattr(raw, field), rel=1e-12), field
+    assert (summ.n_a, summ.n_b, summ.mean_b) == (3, 5, 10680.0)
+    # by hand: sample variances 3,250,000 (ours) and 737,000 (theirs); df from Welch-Satterthwaite
+    va, vb = 3_250_000.0 / 3, 737_000.0 / 5
+    assert summ.t == pytest.approx((7500.0 - 10680.0) / math.sqrt(va + vb))
+    assert summ.df == pytest.approx((va + vb) ** 2 / (va ** 2 / 2 + vb ** 2 / 4))
+    with pytest.raises(ValueError, match="at least 2 seeds per method, got 1 and 10"):
+        welch_against_summary([1.0], 2.0, 1.0, 10)

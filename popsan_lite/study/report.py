@@ -31,7 +31,10 @@ by (algorithm, variant, task) with seeds pooled, and writes
   claim and task: the difference of means with its 95% interval, Welch's t, its degrees of freedom,
   the two-sided p and Holm's correction over all of them (``study/stats.py``); ``across_tasks.md``
   (with the ``stats`` extra): rliable's IQM of (c) normalised by the paper's PopSAN score of each
-  task, and the probability of improvement of each claim's pair.
+  task, and the probability of improvement of each claim's pair; ``against_paper.md`` and ``.csv``:
+  for the rows whose every seed trained to the paper's 1M steps, (c) against the paper's number
+  (Welch's test from its mean and std over 10 models; the gap with its interval, in returns and
+  in percent of the paper's; Holm over that family).
 * ``curves_<algo>_<task>.png``: Fig. 3/4/5-style curves, every variant of one algorithm on one
   task, the across-seed mean with half a std shaded, smoothed by a centred moving average.
 * ``run_records/``: a record of every run folder the table is made of, at the same relative path:
@@ -56,6 +59,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import shutil
 from collections import defaultdict
 from pathlib import Path
@@ -229,7 +233,7 @@ def read_result(path: Path) -> dict:
 
 def deployed_results(runs, skipped: list | None = None) -> dict:
     """Converted-SNN and simulated-Loihi results kept in run folders, grouped like training rows:
-    (algo, label, paper row or None, env) -> one (seed, value, run folder) per seed. Damaged and
+    (algo, label, env) -> one (seed, value, run folder, held-out value) per seed. Damaged and
     stale results are appended to ``skipped`` as (path, reason)."""
     out = defaultdict(list)
     for r in runs:
@@ -254,13 +258,17 @@ def deployed_results(runs, skipped: list | None = None) -> dict:
                 held = res.get("held_out", {}).get("loihi", {}).get("mean_return")
             tags = extras + (["final policy"] if final else [])
             label = f"{name} ({core}{'; ' + ', '.join(tags) if tags else ''})"
-            paper = f"{name} ({core})" if cfg.algo == "td3" and not tags else None
-            out[(cfg.algo, label, paper, cfg.env)].append((cfg.seed, value, r["dir"], held))
+            out[(cfg.algo, label, cfg.env)].append((cfg.seed, value, r["dir"], held))
     return out
 
 
-def _paper_row(algo: str, label: str) -> str | None:
-    return "PopSAN (5, H, GPU)" if (algo == "td3" and label == "PopSAN") else None
+def paper_score(method: str, env: str) -> tuple | None:
+    """The paper's Table 1 number (mean, std over its 10 models) for a row of this table, or None:
+    its TD3 rows at the paper's settings only (a variant's label carries its tags, so never matches)."""
+    if not method.startswith("TD3 "):
+        return None
+    key = PAPER_POPSAN if method == "TD3 PopSAN" else method[len("TD3 "):]
+    return PAPER_TABLE1.get(key, {}).get(env.split("-")[0])
 
 
 STATS = [("max of mean", "max_of_mean"), ("mean of best", "mean_of_best")]
@@ -273,25 +281,25 @@ def table(runs, agg: dict | None = None, deployed: dict | None = None) -> tuple[
     ``deployed_results(runs)`` where the caller has them already."""
     agg = aggregate(runs) if agg is None else agg
     deployed = deployed_results(runs) if deployed is None else deployed
-    envs = sorted({k[2] for k in agg} | {k[3] for k in deployed})
+    envs = sorted({k[2] for k in agg} | {k[2] for k in deployed})
     rows = defaultdict(dict)
     def held_cell(values):
         vals = [v for v in values if v is not None]
         return (float(np.mean(vals)), float(np.std(vals)), len(vals)) if vals else None
     for (algo, label, env), g in agg.items():
-        rows[(f"{algo.upper()} {label}", _paper_row(algo, label))][env] = (
+        rows[f"{algo.upper()} {label}"][env] = (
             (g["max_of_mean"], g["max_of_mean_std"], g["max_of_mean_seeds"]),
             (g["mean_of_best"], g["mean_of_best_std"], g["mean_of_best_seeds"]),
             held_cell([v for _, v, _ in g.get("held_out", [])]))
-    for (algo, label, paper, env), per_seed in deployed.items():
+    for (algo, label, env), per_seed in deployed.items():
         vals = [p[1] for p in per_seed]
         cell = (float(np.mean(vals)), float(np.std(vals)), len(vals))
-        rows[(f"{algo.upper()} {label}", paper)][env] = (cell, cell, held_cell([p[3] for p in per_seed]))
+        rows[f"{algo.upper()} {label}"][env] = (cell, cell, held_cell([p[3] for p in per_seed]))
     columns = ["method"]
     for env in envs:
         columns += [f"{env} {name}" for name, _ in STATS] + [f"{env} {HELD_OUT}", f"{env} seeds", f"{env} paper (-v3)"]
     out = []
-    for (method, paper_key), cells in sorted(rows.items()):
+    for method, cells in sorted(rows.items()):
         row = {"method": method}
         for env in envs:
             if env in cells:
@@ -302,7 +310,7 @@ def table(runs, agg: dict | None = None, deployed: dict | None = None) -> tuple[
                 row[f"{env} seeds"] = str(a[2]) if a[2] == b[2] else f"{a[2]} / {b[2]}"
             else:
                 row.update({f"{env} {name}": "" for name, _ in STATS}, **{f"{env} seeds": "", f"{env} {HELD_OUT}": ""})
-            paper = PAPER_TABLE1.get(paper_key, {}).get(env.split("-")[0]) if paper_key else None
+            paper = paper_score(method, env)
             row[f"{env} paper (-v3)"] = f"{paper[0]} (σ {paper[1]})" if paper else ""
         out.append(row)
     return columns, out
@@ -350,11 +358,11 @@ def seed_values(agg: dict, deployed: dict, statistic: str = "b") -> dict:
     if statistic == "b":
         out = {(f"{algo.upper()} {label}", env): list(g["per_seed"]) for (algo, label, env), g in agg.items()}
         out.update({(f"{algo.upper()} {label}", env): [p[:3] for p in per_seed]
-                    for (algo, label, _, env), per_seed in deployed.items()})
+                    for (algo, label, env), per_seed in deployed.items()})
         return out
     out = {(f"{algo.upper()} {label}", env): list(g["held_out"]) for (algo, label, env), g in agg.items()}
     out.update({(f"{algo.upper()} {label}", env): [(s, held, d) for s, _, d, held in per_seed if held is not None]
-                for (algo, label, _, env), per_seed in deployed.items()})
+                for (algo, label, env), per_seed in deployed.items()})
     return {k: v for k, v in out.items() if v}
 
 
@@ -389,6 +397,44 @@ def claim_comparisons(values: dict, claims=None) -> list:
             elif len(va) >= 2 and len(vb) >= 2:
                 tests.append(stats.welch([v[1] for v in va], [v[1] for v in vb], claim, env, a, b))
     return stats.correct(tests)
+
+
+PAPER_STEPS = 1_000_000  # the paper's TD3 budget: rows trained to it are tested against Table 1's numbers
+PAPER_MODELS = 10  # Table 1 averages 10 models; its std is np.std over them (ddof 0: the reference's test_loihi.py)
+
+
+def against_paper(values: dict, runs: list[dict]) -> list:
+    """Statistic (c) of each row against the paper's Table 1 number, for the rows whose every seed
+    trained to the paper's budget (``PAPER_STEPS``; a shorter run is not the paper's experiment):
+    Welch's test from the paper's mean and std over its 10 models (the published std is ``np.std``,
+    so the sample std is sqrt(10/9) times it), Holm over this family. ``values``: ``seed_values``
+    for "c"; ``runs``: ``find_runs``."""
+    from . import stats
+
+    trained = {r["dir"]: (int(r["rows"][-1]["step"]), r["cfg"].steps) for r in runs}
+    tests = []
+    for (method, env), per_seed in sorted(values.items()):
+        paper = paper_score(method, env)
+        if paper and len(per_seed) >= 2 and all(trained.get(d) == (PAPER_STEPS, PAPER_STEPS) for _, _, d in per_seed):
+            sd = paper[1] * math.sqrt(PAPER_MODELS / (PAPER_MODELS - 1))
+            tests.append(stats.welch_against_summary([v for _, v, _ in per_seed], paper[0], sd, PAPER_MODELS,
+                                                     "level with the paper", env, method, "the paper"))
+    return stats.correct(tests)
+
+
+def against_paper_markdown(tests: list) -> str:
+    """``against_paper.md``: each row at the paper's budget beside the paper's number, with the gap."""
+    lines = [f"# Against the paper's Table 1 (statistic (c), rows trained to {PAPER_STEPS:,} steps; Holm over "
+             f"{len(tests)} tests)", "", "Welch's t from the paper's mean and std over its 10 models (gym -v3; its "
+             "std is np.std, ddof 0, so the test uses sqrt(10/9) times it) against this package's per-seed held-out "
+             "returns (gymnasium -v5).", "",
+             "| row | task | ours (c) | paper | difference (95% CI) | as % of the paper | t (df) | p | Holm p | finding |",
+             "|" + "---|" * 10]
+    lines += [f"| {t.a} | {t.env} | {t.mean_a:.0f} ({t.n_a} seeds) | {t.mean_b:.0f} ({t.n_b}) | {t.difference:+.0f} "
+              f"({t.ci_low:+.0f} to {t.ci_high:+.0f}) | {100 * t.difference / t.mean_b:+.1f}% "
+              f"({100 * t.ci_low / t.mean_b:+.1f}% to {100 * t.ci_high / t.mean_b:+.1f}%) | {t.t:.2f} ({t.df:.1f}) | "
+              f"{t.p:.3g} | {t.p_holm:.3g} | {t.verdict()} |" for t in tests]
+    return "\n".join(lines) + "\n"
 
 
 def across_tasks(values: dict, reps: int = 2000, claims=None) -> dict:
@@ -564,11 +610,16 @@ def write_report(root, out, window: int = 3, pending: list[dict] | None = None) 
     # the paper's claims, tested on the headline statistic (c), with Holm over all of them
     values = seed_values(agg, deployed, "c")
     tests = claim_comparisons(values)
-    for name in ("comparisons.csv", "comparisons.md", "across_tasks.md"):
+    for name in ("comparisons.csv", "comparisons.md", "across_tasks.md", "against_paper.csv", "against_paper.md"):
         (out / name).unlink(missing_ok=True)  # never leave an earlier report's tests beside this table
     if tests:
         atomic_write_csv(out / "comparisons.csv", list(tests[0].row()), (list(t.row().values()) for t in tests))
         atomic_write_bytes(out / "comparisons.md", comparisons_markdown(tests).encode())
+    versus_paper = against_paper(values, runs)
+    if versus_paper:
+        atomic_write_csv(out / "against_paper.csv", list(versus_paper[0].row()),
+                         (list(t.row().values()) for t in versus_paper))
+        atomic_write_bytes(out / "against_paper.md", against_paper_markdown(versus_paper).encode())
     across = across_tasks(values)
     if "iqm" in across:
         atomic_write_bytes(out / "across_tasks.md", across_tasks_markdown(across).encode())
@@ -594,7 +645,7 @@ def write_report(root, out, window: int = 3, pending: list[dict] | None = None) 
         figures.append(str(path))
     return {"runs": len(runs), "groups": len(agg), "unfinished": unfinished,
             "skipped": [{"path": str(p), "reason": reason} for p, reason in skipped],
-            "comparisons": [t.sentence() for t in tests],
+            "comparisons": [t.sentence() for t in tests], "against_paper": [t.sentence() for t in versus_paper],
             "across_tasks": across.get("missing") or (str(out / "across_tasks.md") if "iqm" in across else
                                                       "fewer than 2 tasks with the paper's score and 2 common seeds"),
             "table_csv": str(out / "table1.csv"), "seeds_csv": str(out / "seeds.csv"),

@@ -20,6 +20,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import stats
 
+SUMMARY = "Welch, from the published summary"  # Comparison.test of ``welch_against_summary``
+
 
 @dataclass
 class Comparison:
@@ -44,11 +46,11 @@ class Comparison:
     p_holm: float = math.nan  # Holm-adjusted over the family the comparison was tested in
     family: int = 1  # how many comparisons that family holds
     seeds_for_80_percent_power: int | None = None  # per method, at the measured means and spreads
-    test: str = "Welch"  # or "paired"
+    test: str = "Welch"  # or "paired", or SUMMARY (b known by its published mean, std and seeds)
 
     @property
     def label(self) -> str:
-        return "Welch t" if self.test == "Welch" else "paired t"
+        return "paired t" if self.test == "paired" else "Welch t"
 
     def verdict(self, alpha: float = 0.05) -> str:
         """The finding in words: a direction at ``alpha`` after Holm, or "not detected at n seeds"."""
@@ -56,8 +58,9 @@ class Comparison:
             sign = ">" if self.difference > 0 else "<"
             return f"{self.a} {sign} {self.b} (Holm-adjusted p = {self.p_holm:.3g} over {self.family} tests)"
         need = self.seeds_for_80_percent_power
-        more = (f"; about {need} seeds per method would detect a difference this size 80% of the time" if need
-                else "; a difference this size would need more than 1000 seeds per method" if self.difference else "")
+        per = f"seeds here (against {self.b}'s {self.n_b})" if self.test == SUMMARY else "seeds per method"
+        more = (f"; about {need} {per} would detect a difference this size 80% of the time" if need
+                else f"; a difference this size would need more than 1000 {per}" if self.difference else "")
         return (f"not detected at {min(self.n_a, self.n_b)} seeds (Holm-adjusted p = {self.p_holm:.3g} over "
                 f"{self.family} tests){more}")
 
@@ -83,6 +86,25 @@ def welch(a, b, claim: str = "", env: str = "", name_a: str = "a", name_b: str =
                       float(a.mean() - b.mean()), float(ci.low), float(ci.high), float(res.statistic),
                       float(res.df), float(res.pvalue),
                       seeds_for_80_percent_power=seeds_for_power(a, b))
+
+
+def welch_against_summary(a, mean_b: float, sd_b: float, n_b: int, claim: str = "", env: str = "",
+                          name_a: str = "a", name_b: str = "b", confidence: float = 0.95) -> Comparison:
+    """Welch's test of per-seed values ``a`` against a method known only by its published mean,
+    sample std ``sd_b`` and number of seeds ``n_b`` (a paper's table), with the interval of the
+    difference: the same t, Welch-Satterthwaite df, p and interval as ``welch`` on the raw values."""
+    a = np.asarray(a, dtype=float)
+    if len(a) < 2 or n_b < 2:
+        raise ValueError(f"Welch's test needs at least 2 seeds per method, got {len(a)} and {n_b}")
+    va, vb = a.var(ddof=1) / len(a), sd_b ** 2 / n_b
+    diff, se = float(a.mean() - mean_b), math.sqrt(va + vb)
+    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (n_b - 1))
+    t = diff / se
+    half = float(stats.t.ppf(0.5 + confidence / 2, df)) * se
+    need = fewest_seeds(lambda n: welch_power(diff, a.std(ddof=1), sd_b, n, n_b=n_b)) if diff else None
+    return Comparison(claim, env, name_a, name_b, len(a), n_b, float(a.mean()), float(mean_b), diff, diff - half,
+                      diff + half, t, float(df), float(2 * stats.t.sf(abs(t), df)),
+                      seeds_for_80_percent_power=need, test=SUMMARY)
 
 
 def paired(a, b, claim: str = "", env: str = "", name_a: str = "a", name_b: str = "b",
@@ -146,12 +168,14 @@ def correct(comparisons: list[Comparison]) -> list[Comparison]:
     return comparisons
 
 
-def welch_power(diff: float, sd_a: float, sd_b: float, n: int, alpha: float = 0.05) -> float:
-    """Power of the two-sided Welch test with n seeds per method, for a true difference ``diff``."""
-    va, vb = sd_a ** 2 / n, sd_b ** 2 / n
+def welch_power(diff: float, sd_a: float, sd_b: float, n: int, alpha: float = 0.05, n_b: int | None = None) -> float:
+    """Power of the two-sided Welch test with n seeds per method (or n of a against ``n_b`` of b),
+    for a true difference ``diff``."""
+    n_b = n if n_b is None else n_b
+    va, vb = sd_a ** 2 / n, sd_b ** 2 / n_b
     if va + vb == 0:
         return 1.0 if diff else alpha
-    df = (va + vb) ** 2 / (va ** 2 / (n - 1) + vb ** 2 / (n - 1))
+    df = (va + vb) ** 2 / (va ** 2 / (n - 1) + vb ** 2 / (n_b - 1))
     return t_test_power(df, abs(diff) / math.sqrt(va + vb), alpha)
 
 
