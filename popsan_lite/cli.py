@@ -255,9 +255,13 @@ def _report(p, argv):
         from .rl.artifacts import SWEEP_SPEC
         from .study.report import write_report
         from .study.sweep import dry_run, load_spec
-        root = Path(args.runs_dir)  # a sweep's folder: its runs not done are named beside the table
-        pending = ([r for r in dry_run(load_spec(root / SWEEP_SPEC), root)["list"] if r["state"] != "done"]
-                   if (root / SWEEP_SPEC).is_file() else None)
+        root, pending = Path(args.runs_dir), None  # a sweep's folder: its runs not done are named beside the table
+        if (root / SWEEP_SPEC).is_file():
+            try:
+                pending = [r for r in dry_run(load_spec(root / SWEEP_SPEC), root)["list"] if r["state"] != "done"]
+            except UsageError as exc:  # a spec of an older version of the package: the runs are still reported
+                print(f"warning: {root / SWEEP_SPEC} cannot be read ({exc}); the report lists the runs it finds, "
+                      "not those of the sweep that are missing", file=sys.stderr)
         result = write_report(root, args.out, at_least_one(args.smooth, "--smooth"), pending=pending)
         for s in result["skipped"]:
             print(f"left out {s['path']}: {s['reason']}", file=sys.stderr)

@@ -296,3 +296,8 @@ def test_a_report_of_a_sweep_under_way_names_every_run_not_finished(tmp_path, ca
     assert "- `td3-popsan/pendulum-v1/seed0`: trained; a post-step's result" in md
     assert main(["report", str(root / "td3-popsan"), "--out", str(tmp_path / "rep2")]) == 0  # no spec: runs alone
     assert [u["run"] for u in json.loads(capsys.readouterr().out)["unfinished"]] == []
+    (root / "spec.toml").write_text('[[row]]\nname = "a"\nno_such_option = 1\n')  # a spec this version cannot read
+    assert main(["report", str(root), "--out", str(tmp_path / "rep3")]) == 0
+    out, err = capsys.readouterr()
+    assert [u["run"] for u in json.loads(out)["unfinished"]] == ["td3-deep-actor/pendulum-v1/seed0"]
+    assert "spec.toml cannot be read (" in err and "the report lists the runs it finds" in err
