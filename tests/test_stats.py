@@ -138,3 +138,6 @@ def test_welch_against_a_published_summary_is_welch_on_the_raw_values():
     assert summ.df == pytest.approx((va + vb) ** 2 / (va ** 2 / 2 + vb ** 2 / 4))
     with pytest.raises(ValueError, match="at least 2 seeds per method, got 1 and 10"):
         welch_against_summary([1.0], 2.0, 1.0, 10)
+    exact = welch_against_summary([5.0, 5.0], 3.0, 0.0, 10)  # no spread anywhere: the difference is exact
+    assert (exact.difference, exact.ci_low, exact.ci_high, exact.t, exact.p) == (2.0, 2.0, 2.0, math.inf, 0.0)
+    assert welch_against_summary([3.0, 3.0], 3.0, 0.0, 10).p == 1.0

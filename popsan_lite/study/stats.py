@@ -98,13 +98,15 @@ def welch_against_summary(a, mean_b: float, sd_b: float, n_b: int, claim: str = 
         raise ValueError(f"Welch's test needs at least 2 seeds per method, got {len(a)} and {n_b}")
     va, vb = a.var(ddof=1) / len(a), sd_b ** 2 / n_b
     diff, se = float(a.mean() - mean_b), math.sqrt(va + vb)
-    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (n_b - 1))
-    t = diff / se
-    half = float(stats.t.ppf(0.5 + confidence / 2, df)) * se
+    if se == 0:  # no spread on either side: t is undefined; the difference is exact (0 or not)
+        t, df, p, half = (math.copysign(math.inf, diff), math.nan, 0.0, 0.0) if diff else (math.nan, math.nan, 1.0, 0.0)
+    else:
+        df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (n_b - 1))
+        t = diff / se
+        half, p = float(stats.t.ppf(0.5 + confidence / 2, df)) * se, float(2 * stats.t.sf(abs(t), df))
     need = fewest_seeds(lambda n: welch_power(diff, a.std(ddof=1), sd_b, n, n_b=n_b)) if diff else None
     return Comparison(claim, env, name_a, name_b, len(a), n_b, float(a.mean()), float(mean_b), diff, diff - half,
-                      diff + half, t, float(df), float(2 * stats.t.sf(abs(t), df)),
-                      seeds_for_80_percent_power=need, test=SUMMARY)
+                      diff + half, t, float(df), p, seeds_for_80_percent_power=need, test=SUMMARY)
 
 
 def paired(a, b, claim: str = "", env: str = "", name_a: str = "a", name_b: str = "b",
