@@ -612,14 +612,12 @@ def write_report(root, out, window: int = 3, pending: list[dict] | None = None) 
     tests = claim_comparisons(values)
     for name in ("comparisons.csv", "comparisons.md", "across_tasks.md", "against_paper.csv", "against_paper.md"):
         (out / name).unlink(missing_ok=True)  # never leave an earlier report's tests beside this table
-    if tests:
-        atomic_write_csv(out / "comparisons.csv", list(tests[0].row()), (list(t.row().values()) for t in tests))
-        atomic_write_bytes(out / "comparisons.md", comparisons_markdown(tests).encode())
     versus_paper = against_paper(values, runs)
-    if versus_paper:
-        atomic_write_csv(out / "against_paper.csv", list(versus_paper[0].row()),
-                         (list(t.row().values()) for t in versus_paper))
-        atomic_write_bytes(out / "against_paper.md", against_paper_markdown(versus_paper).encode())
+    for stem, found, markdown in (("comparisons", tests, comparisons_markdown),
+                                  ("against_paper", versus_paper, against_paper_markdown)):
+        if found:
+            atomic_write_csv(out / f"{stem}.csv", list(found[0].row()), (list(t.row().values()) for t in found))
+            atomic_write_bytes(out / f"{stem}.md", markdown(found).encode())
     across = across_tasks(values)
     if "iqm" in across:
         atomic_write_bytes(out / "across_tasks.md", across_tasks_markdown(across).encode())
