@@ -453,8 +453,11 @@ def test_rows_trained_to_the_papers_budget_are_tested_against_its_numbers(tmp_pa
     assert "| TD3 PopSAN | HalfCheetah-v5 | 10000 (3 seeds) | 10729 (10) | -729 (" in md
     assert f"| {100 * -729 / 10729:+.1f}% (" in md and "not detected at 3 seeds" in md
     assert len(out["against_paper"]) == 2 and out["against_paper"][0].startswith("TD3 PopSAN - the paper on")
+    assert "**Not finished: 1 runs of this report" in md  # the deep actor's seed 10, at 900k
+    (tmp_path / "pop/seed20" / "heldout.json").unlink()  # a seed of the group without its (c): the row waits
+    out = write_report(tmp_path, tmp_path / "rep")
+    assert [s.split(" - ")[0] for s in out["against_paper"]] == ["TD3 PopSAN (5, H, Loihi)"]
     for d in ("pop/seed0", "pop/seed10", "pop/seed20"):
-        (tmp_path / d / "heldout.json").unlink()
         (tmp_path / d / "loihi.json").unlink()
     assert write_report(tmp_path, tmp_path / "rep")["against_paper"] == []
     assert not (tmp_path / "rep" / "against_paper.md").exists()  # never an earlier report's tests beside this table

@@ -32,9 +32,9 @@ by (algorithm, variant, task) with seeds pooled, and writes
   the two-sided p and Holm's correction over all of them (``study/stats.py``); ``across_tasks.md``
   (with the ``stats`` extra): rliable's IQM of (c) normalised by the paper's PopSAN score of each
   task, and the probability of improvement of each claim's pair; ``against_paper.md`` and ``.csv``:
-  for the rows whose every seed trained to the paper's 1M steps, (c) against the paper's number
-  (Welch's test from its mean and std over 10 models; the gap with its interval, in returns and
-  in percent of the paper's; Holm over that family).
+  for the rows whose every seed trained to the paper's 1M steps and has its (c), that (c) against
+  the paper's number (Welch's test from its mean and std over 10 models; the gap with its
+  interval, in returns and in percent of the paper's; Holm over that family).
 * ``curves_<algo>_<task>.png``: Fig. 3/4/5-style curves, every variant of one algorithm on one
   task, the across-seed mean with half a std shaded, smoothed by a centred moving average.
 * ``run_records/``: a record of every run folder the table is made of, at the same relative path:
@@ -403,31 +403,40 @@ PAPER_STEPS = 1_000_000  # the paper's TD3 budget: rows trained to it are tested
 PAPER_MODELS = 10  # Table 1 averages 10 models; its std is np.std over them (ddof 0: the reference's test_loihi.py)
 
 
-def against_paper(values: dict, runs: list[dict]) -> list:
-    """Statistic (c) of each row against the paper's Table 1 number, for the rows whose every seed
-    trained to the paper's budget (``PAPER_STEPS``; a shorter run is not the paper's experiment):
+def against_paper(values: dict, runs: list[dict], agg: dict) -> list:
+    """Statistic (c) of each row against the paper's Table 1 number, for the rows whose training
+    group (the runs their values come from, every seed of it) trained to the paper's budget
+    (``PAPER_STEPS``; a shorter run is not the paper's experiment) and gives a value on every seed:
     Welch's test from the paper's mean and std over its 10 models (the published std is ``np.std``,
     so the sample std is sqrt(10/9) times it), Holm over this family. ``values``: ``seed_values``
-    for "c"; ``runs``: ``find_runs``."""
+    for "c"; ``runs``: ``find_runs``; ``agg``: ``aggregate(runs)``."""
     from . import stats
 
-    trained = {r["dir"]: (int(r["rows"][-1]["step"]), r["cfg"].steps) for r in runs}
+    cfgs = {r["dir"]: r["cfg"] for r in runs}
+    last = {r["dir"]: int(r["rows"][-1]["step"]) for r in runs}
     tests = []
     for (method, env), per_seed in sorted(values.items()):
         paper = paper_score(method, env)
-        if paper and len(per_seed) >= 2 and all(trained.get(d) == (PAPER_STEPS, PAPER_STEPS) for _, _, d in per_seed):
+        sources = {(cfgs[d].algo, variant(cfgs[d]), env) for _, _, d in per_seed if d in cfgs}
+        group = [d for key in sources for d in agg[key]["dirs"]]
+        if (paper and len(per_seed) >= 2 and len(group) == len(per_seed)
+                and all(last[d] == cfgs[d].steps == PAPER_STEPS for d in group)):
             sd = paper[1] * math.sqrt(PAPER_MODELS / (PAPER_MODELS - 1))
             tests.append(stats.welch_against_summary([v for _, v, _ in per_seed], paper[0], sd, PAPER_MODELS,
                                                      "level with the paper", env, method, "the paper"))
     return stats.correct(tests)
 
 
-def against_paper_markdown(tests: list) -> str:
-    """``against_paper.md``: each row at the paper's budget beside the paper's number, with the gap."""
+def against_paper_markdown(tests: list, unfinished: list[dict] = ()) -> str:
+    """``against_paper.md``: each row at the paper's budget beside the paper's number, with the gap;
+    when some runs of the report are not finished (``still_training``), it says so first."""
     lines = [f"# Against the paper's Table 1 (statistic (c), rows trained to {PAPER_STEPS:,} steps; Holm over "
              f"{len(tests)} tests)", "", "Welch's t from the paper's mean and std over its 10 models (gym -v3; its "
              "std is np.std, ddof 0, so the test uses sqrt(10/9) times it) against this package's per-seed held-out "
-             "returns (gymnasium -v5).", "",
+             "returns (gymnasium -v5). A row is tested once every seed of its training group has trained to the "
+             "paper's budget and has its held-out result.", *([f"\n**Not finished: {len(unfinished)} runs of this report "
+                                                               "(table1.md names them)**; rows still training are not "
+                                                               "tested."] if unfinished else []), "",
              "| row | task | ours (c) | paper | difference (95% CI) | as % of the paper | t (df) | p | Holm p | finding |",
              "|" + "---|" * 10]
     lines += [f"| {t.a} | {t.env} | {t.mean_a:.0f} ({t.n_a} seeds) | {t.mean_b:.0f} ({t.n_b}) | {t.difference:+.0f} "
@@ -612,9 +621,9 @@ def write_report(root, out, window: int = 3, pending: list[dict] | None = None) 
     tests = claim_comparisons(values)
     for name in ("comparisons.csv", "comparisons.md", "across_tasks.md", "against_paper.csv", "against_paper.md"):
         (out / name).unlink(missing_ok=True)  # never leave an earlier report's tests beside this table
-    versus_paper = against_paper(values, runs)
+    versus_paper = against_paper(values, runs, agg)
     for stem, found, markdown in (("comparisons", tests, comparisons_markdown),
-                                  ("against_paper", versus_paper, against_paper_markdown)):
+                                  ("against_paper", versus_paper, lambda t: against_paper_markdown(t, unfinished))):
         if found:
             atomic_write_csv(out / f"{stem}.csv", list(found[0].row()), (list(t.row().values()) for t in found))
             atomic_write_bytes(out / f"{stem}.md", markdown(found).encode())
