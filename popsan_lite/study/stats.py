@@ -101,7 +101,7 @@ def welch_against_summary(a, mean_b: float, sd_b: float, n_b: int, claim: str = 
     if se == 0:  # no spread on either side: t is undefined; the difference is exact (0 or not)
         t, df, p, half = (math.copysign(math.inf, diff), math.nan, 0.0, 0.0) if diff else (math.nan, math.nan, 1.0, 0.0)
     else:
-        df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (n_b - 1))
+        df = welch_df(va, len(a), vb, n_b)
         t = diff / se
         half, p = float(stats.t.ppf(0.5 + confidence / 2, df)) * se, float(2 * stats.t.sf(abs(t), df))
     need = fewest_seeds(lambda n: welch_power(diff, a.std(ddof=1), sd_b, n, n_b=n_b)) if diff else None
@@ -170,6 +170,11 @@ def correct(comparisons: list[Comparison]) -> list[Comparison]:
     return comparisons
 
 
+def welch_df(va: float, n_a: int, vb: float, n_b: int) -> float:
+    """Welch-Satterthwaite degrees of freedom from the squared standard errors ``va``, ``vb`` of two means."""
+    return (va + vb) ** 2 / (va ** 2 / (n_a - 1) + vb ** 2 / (n_b - 1))
+
+
 def welch_power(diff: float, sd_a: float, sd_b: float, n: int, alpha: float = 0.05, n_b: int | None = None) -> float:
     """Power of the two-sided Welch test with n seeds per method (or n of a against ``n_b`` of b),
     for a true difference ``diff``."""
@@ -177,7 +182,7 @@ def welch_power(diff: float, sd_a: float, sd_b: float, n: int, alpha: float = 0.
     va, vb = sd_a ** 2 / n, sd_b ** 2 / n_b
     if va + vb == 0:
         return 1.0 if diff else alpha
-    df = (va + vb) ** 2 / (va ** 2 / (n - 1) + vb ** 2 / (n_b - 1))
+    df = welch_df(va, n, vb, n_b)
     return t_test_power(df, abs(diff) / math.sqrt(va + vb), alpha)
 
 
