@@ -421,7 +421,8 @@ def test_the_claims_are_tested_on_column_c_and_written_as_tables_a_reader_can_re
 def test_rows_trained_to_the_papers_budget_are_tested_against_its_numbers(tmp_path):
     """against_paper.md: statistic (c) of a row whose every seed trained to 1M steps, against Table 1's
     mean and std over 10 models (np.std: the test uses sqrt(10/9) of it); a row with a seed short of
-    the budget, or trained to another budget, is not tested; no such row, no file."""
+    the budget, without its (c), or not yet started by its sweep, or trained to another budget, is not
+    tested; no such row, no file."""
     from scipy import stats as st
     full = dict(steps=1_000_000)
     for i, (seed, held) in enumerate(((0, 11000.0), (10, 9000.0), (20, 10000.0))):
@@ -453,7 +454,12 @@ def test_rows_trained_to_the_papers_budget_are_tested_against_its_numbers(tmp_pa
     assert "| TD3 PopSAN | HalfCheetah-v5 | 10000 (3 seeds) | 10729 (10) | -729 (" in md
     assert f"| {100 * -729 / 10729:+.1f}% (" in md and "not detected at 3 seeds" in md
     assert len(out["against_paper"]) == 2 and out["against_paper"][0].startswith("TD3 PopSAN - the paper on")
-    assert "**Not finished: 1 runs of this report" in md  # the deep actor's seed 10, at 900k
+    assert "**Not finished: 1 run of this report" in md  # the deep actor's seed 10, at 900k
+    # a sweep's seed of PopSAN not started yet (its dry run's pending runs): both PopSAN rows wait for it
+    out = write_report(tmp_path, tmp_path / "rep", pending=[{"run": "pop/seed30", "state": "new"}])
+    assert out["against_paper"] == [] and not (tmp_path / "rep" / "against_paper.md").exists()
+    out = write_report(tmp_path, tmp_path / "rep", pending=[{"run": "hop/seed20", "state": "new"}])
+    assert len(out["against_paper"]) == 2  # another grid point's pending seed does not hold these rows
     (tmp_path / "pop/seed20" / "heldout.json").unlink()  # a seed of the group without its (c): the row waits
     out = write_report(tmp_path, tmp_path / "rep")
     assert [s.split(" - ")[0] for s in out["against_paper"]] == ["TD3 PopSAN (5, H, Loihi)"]

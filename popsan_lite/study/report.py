@@ -403,24 +403,29 @@ PAPER_STEPS = 1_000_000  # the paper's TD3 budget: rows trained to it are tested
 PAPER_MODELS = 10  # Table 1 averages 10 models; its std is np.std over them (ddof 0: the reference's test_loihi.py)
 
 
-def against_paper(values: dict, runs: list[dict], agg: dict) -> list:
+def against_paper(values: dict, runs: list[dict], agg: dict, root=None, unfinished: list[dict] = ()) -> list:
     """Statistic (c) of each row against the paper's Table 1 number, for the rows whose training
     group (the runs their values come from, every seed of it) trained to the paper's budget
     (``PAPER_STEPS``; a shorter run is not the paper's experiment) and gives a value on every seed:
     Welch's test from the paper's mean and std over its 10 models (the published std is ``np.std``,
     so the sample std is sqrt(10/9) times it), Holm over this family. ``values``: ``seed_values``
-    for "c"; ``runs``: ``find_runs``; ``agg``: ``aggregate(runs)``."""
+    for "c"; ``runs``: ``find_runs``; ``agg``: ``aggregate(runs)``; ``unfinished``: ``still_training``
+    (names relative to ``root``): a row waits while a run in the folder of its seeds' runs (a sweep's
+    seeds of one grid point share it) is unfinished, a seed not yet started included."""
     from . import stats
 
     cfgs = {r["dir"]: r["cfg"] for r in runs}
     last = {r["dir"]: int(r["rows"][-1]["step"]) for r in runs}
+    waiting = {Path(u["run"]).parent.as_posix() for u in unfinished}
     tests = []
     for (method, env), per_seed in sorted(values.items()):
         paper = paper_score(method, env)
         sources = {(cfgs[d].algo, variant(cfgs[d]), env) for _, _, d in per_seed if d in cfgs}
         group = [d for key in sources for d in agg[key]["dirs"]]
         if (paper and len(per_seed) >= 2 and len(group) == len(per_seed)
-                and all(last[d] == cfgs[d].steps == PAPER_STEPS for d in group)):
+                and all(last[d] == cfgs[d].steps == PAPER_STEPS for d in group)
+                and not (root is not None and any(Path(d).relative_to(root).parent.as_posix() in waiting
+                                                  for d in group))):
             sd = paper[1] * math.sqrt(PAPER_MODELS / (PAPER_MODELS - 1))
             tests.append(stats.welch_against_summary([v for _, v, _ in per_seed], paper[0], sd, PAPER_MODELS,
                                                      "level with the paper", env, method, "the paper"))
@@ -434,7 +439,7 @@ def against_paper_markdown(tests: list, unfinished: list[dict] = ()) -> str:
              f"{len(tests)} tests)", "", "Welch's t from the paper's mean and std over its 10 models (gym -v3; its "
              "std is np.std, ddof 0, so the test uses sqrt(10/9) times it) against this package's per-seed held-out "
              "returns (gymnasium -v5). A row is tested once every seed of its training group has trained to the "
-             "paper's budget and has its held-out result.", *([f"\n**Not finished: {len(unfinished)} runs of this report "
+             "paper's budget and has its held-out result.", *([f"\n**Not finished: {len(unfinished)} run{'s' if len(unfinished) > 1 else ''} of this report "
                                                                "(table1.md names them)**; rows still training are not "
                                                                "tested."] if unfinished else []), "",
              "| row | task | ours (c) | paper | difference (95% CI) | as % of the paper | t (df) | p | Holm p | finding |",
@@ -621,7 +626,7 @@ def write_report(root, out, window: int = 3, pending: list[dict] | None = None) 
     tests = claim_comparisons(values)
     for name in ("comparisons.csv", "comparisons.md", "across_tasks.md", "against_paper.csv", "against_paper.md"):
         (out / name).unlink(missing_ok=True)  # never leave an earlier report's tests beside this table
-    versus_paper = against_paper(values, runs, agg)
+    versus_paper = against_paper(values, runs, agg, root, unfinished)
     for stem, found, markdown in (("comparisons", tests, comparisons_markdown),
                                   ("against_paper", versus_paper, lambda t: against_paper_markdown(t, unfinished))):
         if found:
