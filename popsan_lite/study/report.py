@@ -403,14 +403,14 @@ PAPER_STEPS = 1_000_000  # the paper's TD3 budget: rows trained to it are tested
 PAPER_MODELS = 10  # Table 1 averages 10 models; its std is np.std over them (ddof 0: the reference's test_loihi.py)
 
 
-def against_paper(values: dict, runs: list[dict], agg: dict, root=None, unfinished: list[dict] = ()) -> list:
+def against_paper(values: dict, runs: list[dict], agg: dict, root, unfinished: list[dict] = ()) -> list:
     """Statistic (c) of each row against the paper's Table 1 number, for the rows whose training
     group (the runs their values come from, every seed of it) trained to the paper's budget
     (``PAPER_STEPS``; a shorter run is not the paper's experiment) and gives a value on every seed:
     Welch's test from the paper's mean and std over its 10 models (the published std is ``np.std``,
     so the sample std is sqrt(10/9) times it), Holm over this family. ``values``: ``seed_values``
-    for "c"; ``runs``: ``find_runs``; ``agg``: ``aggregate(runs)``; ``unfinished``: ``still_training``
-    (names relative to ``root``): a row waits while a run in the folder of its seeds' runs (a sweep's
+    for "c"; ``runs``: ``find_runs``; ``agg``: ``aggregate(runs)``; ``root``: the folder they were found under;
+    ``unfinished``: ``still_training`` (names relative to ``root``): a row waits while a run in the folder of its seeds' runs (a sweep's
     seeds of one grid point share it) is unfinished, a seed not yet started included."""
     from . import stats
 
@@ -424,8 +424,7 @@ def against_paper(values: dict, runs: list[dict], agg: dict, root=None, unfinish
         group = [d for key in sources for d in agg[key]["dirs"]]
         if (paper and len(per_seed) >= 2 and len(group) == len(per_seed)
                 and all(last[d] == cfgs[d].steps == PAPER_STEPS for d in group)
-                and not (root is not None and any(Path(d).relative_to(root).parent.as_posix() in waiting
-                                                  for d in group))):
+                and not any(Path(d).relative_to(root).parent.as_posix() in waiting for d in group)):
             sd = paper[1] * math.sqrt(PAPER_MODELS / (PAPER_MODELS - 1))
             tests.append(stats.welch_against_summary([v for _, v, _ in per_seed], paper[0], sd, PAPER_MODELS,
                                                      "level with the paper", env, method, "the paper"))
