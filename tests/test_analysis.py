@@ -392,12 +392,12 @@ def test_the_claims_are_tested_on_column_c_and_written_as_tables_a_reader_can_re
 
     for seed, (best, held, chip) in zip((0, 10, 20), ((900.0, 700.0, 690.0), (800.0, 600.0, 610.0),
                                                       (1000.0, 650.0, 630.0))):
-        p = write_run(tmp_path, f"p{seed}", "td3", "popsan", "Hopper-v5", seed, [(10, 100.0), (20, best)])
+        p = write_run(tmp_path, f"p{seed}", "td3", "popsan", "Hopper-v5", seed, [(10, 100.0), (20, best)], steps=20)
         (p / "heldout.json").write_text(json.dumps({**made_from(p), "episodes": 10, "mean_return": held}))
         (p / "loihi.json").write_text(json.dumps({**made_from(p), "timesteps": 5, "reset": "hard", "options": {},
                                                   "loihi": {"mean_return": 1.0},
                                                   "held_out": {"loihi": {"mean_return": chip}}}))
-        m = write_run(tmp_path, f"m{seed}", "td3", "mlp", "Hopper-v5", seed, [(10, best + 100)])
+        m = write_run(tmp_path, f"m{seed}", "td3", "mlp", "Hopper-v5", seed, [(10, best + 100)], steps=10)
         (m / "heldout.json").write_text(json.dumps({**made_from(m), "episodes": 10, "mean_return": held + seed}))
     summary = write_report(tmp_path, tmp_path / "rep")
     seeds = read_seeds_csv(tmp_path / "rep" / "seeds.csv", "c")
@@ -416,6 +416,48 @@ def test_the_claims_are_tested_on_column_c_and_written_as_tables_a_reader_can_re
     # (c): PopSAN 700, 600, 650 against the deep actor 700, 610, 670 (not (b): 900/800/1000 against 1000/900/1100)
     assert actor["test"] == "Welch" and float(actor["difference"]) == pytest.approx(-10.0)
     assert len(summary["comparisons"]) == 2 and all("over 2 tests" in line for line in summary["comparisons"])
+
+
+def test_claims_wait_for_every_seed_of_their_rows(tmp_path):
+    """comparisons.md tests a claim only when no seed of either row is still training: testing the
+    seeds that happen to have finished would change the test as the sweep goes on. A row waits while
+    a run in its seeds' folder is short of its budget or, in a sweep, not started; the other claims
+    are tested (and Holm counts only them), and the file says runs are unfinished."""
+    from scipy import stats as st
+    for seed, held in ((0, 900.0), (10, 700.0), (20, 800.0)):
+        d = write_run(tmp_path, f"pop/seed{seed}", "td3", "popsan", "Hopper-v5", seed, [(10, 1.0)], steps=10)
+        (d / "heldout.json").write_text(json.dumps({**made_from(d), "episodes": 10, "mean_return": held}))
+        (d / "loihi.json").write_text(json.dumps({**made_from(d), "timesteps": 5, "reset": "hard", "options": {},
+                                                  "loihi": {"mean_return": 1.0},
+                                                  "held_out": {"loihi": {"mean_return": held - seed}}}))
+    for seed, held in ((0, 500.0), (10, 650.0)):  # the deep actor's seeds 0 and 10 are finished
+        d = write_run(tmp_path, f"mlp/seed{seed}", "td3", "mlp", "Hopper-v5", seed, [(10, 1.0)], steps=10)
+        (d / "heldout.json").write_text(json.dumps({**made_from(d), "episodes": 10, "mean_return": held}))
+    # a run of another variant still training beside PopSAN's seeds holds no row of theirs
+    write_run(tmp_path, "pop/in_pop2", "td3", "popsan", "Hopper-v5", 0, [(5, 1.0)], steps=10, in_pop=2)
+    d = write_run(tmp_path, "mlp/seed20", "td3", "mlp", "Hopper-v5", 20, [(5, 1.0)], steps=10)  # still training
+    (d / "heldout.json").write_text(json.dumps({**made_from(d), "episodes": 10, "mean_return": 2000.0}))
+    out = write_report(tmp_path, tmp_path / "rep")
+    rows = list(csv.DictReader(open(tmp_path / "rep" / "comparisons.csv")))
+    assert [r["claim"] for r in rows] == ["PopSAN on Loihi within a few percent of PopSAN"]  # the deep actor waits
+    ref = st.ttest_rel([900.0, 690.0, 780.0], [900.0, 700.0, 800.0])
+    assert float(rows[0]["p"]) == pytest.approx(ref.pvalue) and float(rows[0]["p_holm"]) == pytest.approx(ref.pvalue)
+    md = (tmp_path / "rep" / "comparisons.md").read_text()
+    assert "Holm over 1 tests" in md and "**Not finished: 2 runs of this report" in md
+    assert len(out["comparisons"]) == 1
+    (tmp_path / "mlp/seed20" / "progress.csv").write_text(  # seed 20 finishes: the deep actor's claim is tested
+        "step,mean_return,std_return,episodes,wall_seconds\n10,1.0,0.0,10,1.0\n")
+    (d / "heldout.json").write_text(json.dumps({**made_from(d), "episodes": 10, "mean_return": 800.0}))
+    write_report(tmp_path, tmp_path / "rep")
+    rows = {r["claim"]: r for r in csv.DictReader(open(tmp_path / "rep" / "comparisons.csv"))}
+    level = rows["PopSAN level with the deep actor"]
+    ref = st.ttest_ind([900.0, 700.0, 800.0], [500.0, 650.0, 800.0], equal_var=False)
+    assert int(level["n_b"]) == 3 and float(level["p"]) == pytest.approx(ref.pvalue)
+    assert "**Not finished: 1 run of this report" in (tmp_path / "rep" / "comparisons.md").read_text()
+    # a sweep's seed of the deep actor not started yet holds its claim too, and only its claim
+    write_report(tmp_path, tmp_path / "rep", pending=[{"run": "mlp/seed30", "state": "new"}])
+    rows = list(csv.DictReader(open(tmp_path / "rep" / "comparisons.csv")))
+    assert [r["claim"] for r in rows] == ["PopSAN on Loihi within a few percent of PopSAN"]
 
 
 def test_rows_trained_to_the_papers_budget_are_tested_against_its_numbers(tmp_path):

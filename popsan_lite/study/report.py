@@ -53,6 +53,8 @@ result that is damaged or stale (made from a policy file that has changed since:
 (a sweep still under way) are reported too, and named under the table and in ``unfinished``: their
 cells are not yet the budget's. Given a sweep's ``pending`` runs (``report`` passes them when the
 folder holds the sweep's ``spec.toml``), its runs not started or missing a post-step are named too.
+No test (the claims, across tasks, against the paper) uses a row while a seed of it is unfinished
+(``waiting_rows``), so a claim is never tested on whichever seeds happened to finish first.
 """
 from __future__ import annotations
 
@@ -381,7 +383,7 @@ def read_seeds_csv(path, statistic: str = "b") -> dict:
 def claim_comparisons(values: dict, claims=None) -> list:
     """Welch's test of every claim on every task where both methods have at least 2 seeds (a
     "paired" claim: the paired t test over the seeds both have), Holm over them all (one family).
-    ``values``: ``seed_values``'s (method, env) -> [(seed, value, ...)]."""
+    ``values``: ``seed_values``'s (method, env) -> [(seed, value, ...)], less its ``waiting_rows``."""
     from . import stats
 
     envs = sorted({env for _, env in values})
@@ -403,32 +405,60 @@ PAPER_STEPS = 1_000_000  # the paper's TD3 budget: rows trained to it are tested
 PAPER_MODELS = 10  # Table 1 averages 10 models; its std is np.std over them (ddof 0: the reference's test_loihi.py)
 
 
+def training_groups(values: dict, runs: list[dict], agg: dict) -> dict:
+    """(method, env) -> the run folders its values come from, every seed of its training group (a
+    deployed or converted row: the group of the runs it deploys). ``values``: ``seed_values``;
+    ``runs``: ``find_runs``; ``agg``: ``aggregate(runs)``."""
+    cfgs = {r["dir"]: r["cfg"] for r in runs}
+    out = {}
+    for (method, env), per_seed in values.items():
+        sources = {(cfgs[d].algo, variant(cfgs[d]), env) for _, _, d in per_seed if d in cfgs}
+        out[(method, env)] = [d for key in sorted(sources) for d in agg[key]["dirs"]]
+    return out
+
+
+def waiting_rows(values: dict, runs: list[dict], agg: dict, root, unfinished: list[dict] = ()) -> set:
+    """The (method, env) rows of ``values`` that no test may use yet: a run of its training group is
+    unfinished, or a run not yet started (or not yet found) is in the folder of its seeds' runs (a
+    sweep's seeds of one grid point share it). ``unfinished``: ``still_training``, names relative to
+    ``root``. Testing the seeds that happen to have finished would change the test's seeds, and its
+    result, as a sweep goes on."""
+    names = {r["dir"]: r["dir"].relative_to(root).as_posix() for r in runs}
+    late = {u["run"] for u in unfinished}
+    elsewhere = {Path(name).parent.as_posix() for name in late - set(names.values())}
+    return {key for key, group in training_groups(values, runs, agg).items()
+            if any(names[d] in late or Path(names[d]).parent.as_posix() in elsewhere for d in group)}
+
+
 def against_paper(values: dict, runs: list[dict], agg: dict, root, unfinished: list[dict] = ()) -> list:
     """Statistic (c) of each row against the paper's Table 1 number, for the rows whose training
     group (the runs their values come from, every seed of it) trained to the paper's budget
-    (``PAPER_STEPS``; a shorter run is not the paper's experiment) and gives a value on every seed:
-    Welch's test from the paper's mean and std over its 10 models (the published std is ``np.std``,
-    so the sample std is sqrt(10/9) times it), Holm over this family. ``values``: ``seed_values``
-    for "c"; ``runs``: ``find_runs``; ``agg``: ``aggregate(runs)``; ``root``: the folder they were found under;
-    ``unfinished``: ``still_training`` (names relative to ``root``): a row waits while a run in the folder of its seeds' runs (a sweep's
-    seeds of one grid point share it) is unfinished, a seed not yet started included."""
+    (``PAPER_STEPS``; a shorter run is not the paper's experiment), gives a value on every seed and
+    is not waiting for an unfinished run (``waiting_rows``): Welch's test from the paper's mean and
+    std over its 10 models (the published std is ``np.std``, so the sample std is sqrt(10/9) times
+    it), Holm over this family. ``values``: ``seed_values`` for "c"; ``runs``: ``find_runs``;
+    ``agg``: ``aggregate(runs)``; ``root``: the folder they were found under; ``unfinished``:
+    ``still_training``."""
     from . import stats
 
     cfgs = {r["dir"]: r["cfg"] for r in runs}
     last = {r["dir"]: int(r["rows"][-1]["step"]) for r in runs}
-    waiting = {Path(u["run"]).parent.as_posix() for u in unfinished}
+    groups, waiting = training_groups(values, runs, agg), waiting_rows(values, runs, agg, root, unfinished)
     tests = []
     for (method, env), per_seed in sorted(values.items()):
-        paper = paper_score(method, env)
-        sources = {(cfgs[d].algo, variant(cfgs[d]), env) for _, _, d in per_seed if d in cfgs}
-        group = [d for key in sources for d in agg[key]["dirs"]]
-        if (paper and len(per_seed) >= 2 and len(group) == len(per_seed)
-                and all(last[d] == cfgs[d].steps == PAPER_STEPS for d in group)
-                and not any(Path(d).relative_to(root).parent.as_posix() in waiting for d in group)):
+        paper, group = paper_score(method, env), groups[(method, env)]
+        if (paper and len(per_seed) >= 2 and len(group) == len(per_seed) and (method, env) not in waiting
+                and all(last[d] == cfgs[d].steps == PAPER_STEPS for d in group)):
             sd = paper[1] * math.sqrt(PAPER_MODELS / (PAPER_MODELS - 1))
             tests.append(stats.welch_against_summary([v for _, v, _ in per_seed], paper[0], sd, PAPER_MODELS,
                                                      "level with the paper", env, method, "the paper"))
     return stats.correct(tests)
+
+
+def not_finished_line(unfinished: list[dict]) -> list[str]:
+    """The line a test table starts with while some of the report's runs are not finished."""
+    return [f"\n**Not finished: {len(unfinished)} run{'s' if len(unfinished) > 1 else ''} of this report (table1.md "
+            "names them)**; rows still training are not tested."] if unfinished else []
 
 
 def against_paper_markdown(tests: list, unfinished: list[dict] = ()) -> str:
@@ -438,9 +468,7 @@ def against_paper_markdown(tests: list, unfinished: list[dict] = ()) -> str:
              f"{len(tests)} tests)", "", "Welch's t from the paper's mean and std over its 10 models (gym -v3; its "
              "std is np.std, ddof 0, so the test uses sqrt(10/9) times it) against this package's per-seed held-out "
              "returns (gymnasium -v5). A row is tested once every seed of its training group has trained to the "
-             "paper's budget and has its held-out result.", *([f"\n**Not finished: {len(unfinished)} run{'s' if len(unfinished) > 1 else ''} of this report "
-                                                               "(table1.md names them)**; rows still training are not "
-                                                               "tested."] if unfinished else []), "",
+             "paper's budget and has its held-out result.", *not_finished_line(unfinished), "",
              "| row | task | ours (c) | paper | difference (95% CI) | as % of the paper | t (df) | p | Holm p | finding |",
              "|" + "---|" * 10]
     lines += [f"| {t.a} | {t.env} | {t.mean_a:.0f} ({t.n_a} seeds) | {t.mean_b:.0f} ({t.n_b}) | {t.difference:+.0f} "
@@ -564,11 +592,12 @@ def smooth(y: np.ndarray, window: int = 3) -> np.ndarray:
     return np.array([y[max(0, i - half):i + half + 1].mean() for i in range(len(y))])
 
 
-def comparisons_markdown(tests: list) -> str:
-    """``comparisons.md``: one row per claim and task, the statistic each test used named in the title."""
+def comparisons_markdown(tests: list, unfinished: list[dict] = ()) -> str:
+    """``comparisons.md``: one row per claim and task, the statistic each test used named in the title;
+    when some runs of the report are not finished (``still_training``), it says so first."""
     lines = [f"# The paper's claims, tested (statistic (c), held-out returns per seed; Holm over {len(tests)} tests)",
              "", "Welch's t unless the test says paired (the chip and the float network: one policy per seed, on "
-             "the same held-out episodes).", "",
+             "the same held-out episodes).", *not_finished_line(unfinished), "",
              "| claim | task | seeds | difference (95% CI) | test | t (df) | p | Holm p | finding |", "|" + "---|" * 9]
     lines += [f"| {t.claim} | {t.env} | {t.n_a} vs {t.n_b} | {t.difference:+.0f} ({t.ci_low:+.0f} to {t.ci_high:+.0f}) | "
               f"{t.test} | {t.t:.2f} ({t.df:.1f}) | {t.p:.3g} | {t.p_holm:.3g} | {t.verdict()} |" for t in tests]
@@ -622,16 +651,18 @@ def write_report(root, out, window: int = 3, pending: list[dict] | None = None) 
     write_records(runs, root, out / RECORDS)
     # the paper's claims, tested on the headline statistic (c), with Holm over all of them
     values = seed_values(agg, deployed, "c")
-    tests = claim_comparisons(values)
+    waiting = waiting_rows(values, runs, agg, root, unfinished)
+    finished = {k: v for k, v in values.items() if k not in waiting}  # no claim is tested on a row still training
+    tests = claim_comparisons(finished)
     for name in ("comparisons.csv", "comparisons.md", "across_tasks.md", "against_paper.csv", "against_paper.md"):
         (out / name).unlink(missing_ok=True)  # never leave an earlier report's tests beside this table
     versus_paper = against_paper(values, runs, agg, root, unfinished)
-    for stem, found, markdown in (("comparisons", tests, comparisons_markdown),
+    for stem, found, markdown in (("comparisons", tests, lambda t: comparisons_markdown(t, unfinished)),
                                   ("against_paper", versus_paper, lambda t: against_paper_markdown(t, unfinished))):
         if found:
             atomic_write_csv(out / f"{stem}.csv", list(found[0].row()), (list(t.row().values()) for t in found))
             atomic_write_bytes(out / f"{stem}.md", markdown(found).encode())
-    across = across_tasks(values)
+    across = across_tasks(finished)
     if "iqm" in across:
         atomic_write_bytes(out / "across_tasks.md", across_tasks_markdown(across).encode())
     figures = []
