@@ -430,24 +430,22 @@ def waiting_rows(values: dict, runs: list[dict], agg: dict, root, unfinished: li
             if any(names[d] in late or Path(names[d]).parent.as_posix() in elsewhere for d in group)}
 
 
-def against_paper(values: dict, runs: list[dict], agg: dict, root, unfinished: list[dict] = ()) -> list:
+def against_paper(values: dict, runs: list[dict], agg: dict) -> list:
     """Statistic (c) of each row against the paper's Table 1 number, for the rows whose training
     group (the runs their values come from, every seed of it) trained to the paper's budget
-    (``PAPER_STEPS``; a shorter run is not the paper's experiment), gives a value on every seed and
-    is not waiting for an unfinished run (``waiting_rows``): Welch's test from the paper's mean and
-    std over its 10 models (the published std is ``np.std``, so the sample std is sqrt(10/9) times
-    it), Holm over this family. ``values``: ``seed_values`` for "c"; ``runs``: ``find_runs``;
-    ``agg``: ``aggregate(runs)``; ``root``: the folder they were found under; ``unfinished``:
-    ``still_training``."""
+    (``PAPER_STEPS``; a shorter run is not the paper's experiment) and gives a value on every seed:
+    Welch's test from the paper's mean and std over its 10 models (the published std is ``np.std``,
+    so the sample std is sqrt(10/9) times it), Holm over this family. ``values``: ``seed_values``
+    for "c", less its ``waiting_rows``; ``runs``: ``find_runs``; ``agg``: ``aggregate(runs)``."""
     from . import stats
 
     cfgs = {r["dir"]: r["cfg"] for r in runs}
     last = {r["dir"]: int(r["rows"][-1]["step"]) for r in runs}
-    groups, waiting = training_groups(values, runs, agg), waiting_rows(values, runs, agg, root, unfinished)
+    groups = training_groups(values, runs, agg)
     tests = []
     for (method, env), per_seed in sorted(values.items()):
         paper, group = paper_score(method, env), groups[(method, env)]
-        if (paper and len(per_seed) >= 2 and len(group) == len(per_seed) and (method, env) not in waiting
+        if (paper and len(per_seed) >= 2 and len(group) == len(per_seed)
                 and all(last[d] == cfgs[d].steps == PAPER_STEPS for d in group)):
             sd = paper[1] * math.sqrt(PAPER_MODELS / (PAPER_MODELS - 1))
             tests.append(stats.welch_against_summary([v for _, v, _ in per_seed], paper[0], sd, PAPER_MODELS,
@@ -652,11 +650,11 @@ def write_report(root, out, window: int = 3, pending: list[dict] | None = None) 
     # the paper's claims, tested on the headline statistic (c), with Holm over all of them
     values = seed_values(agg, deployed, "c")
     waiting = waiting_rows(values, runs, agg, root, unfinished)
-    finished = {k: v for k, v in values.items() if k not in waiting}  # no claim is tested on a row still training
+    finished = {k: v for k, v in values.items() if k not in waiting}  # no test uses a row still training
     tests = claim_comparisons(finished)
     for name in ("comparisons.csv", "comparisons.md", "across_tasks.md", "against_paper.csv", "against_paper.md"):
         (out / name).unlink(missing_ok=True)  # never leave an earlier report's tests beside this table
-    versus_paper = against_paper(values, runs, agg, root, unfinished)
+    versus_paper = against_paper(finished, runs, agg)
     for stem, found, markdown in (("comparisons", tests, lambda t: comparisons_markdown(t, unfinished)),
                                   ("against_paper", versus_paper, lambda t: against_paper_markdown(t, unfinished))):
         if found:
