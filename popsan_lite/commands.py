@@ -21,6 +21,7 @@ from .rl.artifacts import CHECKPOINT, conversion_result, heldout_result, loihi_r
 from .rl.config import UsageError
 from .rl.evaluation import evaluation_seeds, held_out_seeds
 from .rl.policy import load_run
+from .rl.provenance import provenance
 from .rl.runs import load_checkpoint, writable_file, write_json
 from .snn.networks import MLPActor
 from .study import bench, conversion
@@ -31,6 +32,7 @@ def evaluate_run(run_dir, episodes: int = 10, seed: int | None = None, policy: s
     """Mean and std return of a run's deterministic policy over ``episodes`` evaluation episodes, or,
     with ``held_out``, over episodes whose seeds no evaluation during training and no selection used
     (``rl/evaluation.held_out_seeds``: Table 1's column (c)); that result is kept in the run folder."""
+    started = time.perf_counter()
     pol = load_run(run_dir, policy)
     if held_out and seed is not None:
         raise UsageError("--held-out chooses the episodes itself (seeds never used in training); leave --seed out")
@@ -41,7 +43,7 @@ def evaluate_run(run_dir, episodes: int = 10, seed: int | None = None, policy: s
               "mean_return": float(returns.mean()), "std_return": float(returns.std()),
               "returns": [round(float(r), 2) for r in returns], **pol.describe()}
     if held_out:
-        keep(Path(run_dir) / heldout_result(policy), result)
+        keep(Path(run_dir) / heldout_result(policy), result, started)
     return result
 
 
@@ -58,6 +60,7 @@ def deployed_popsan(pol, command: str, encoder: str):
 def loihi_report(run_dir, episodes: int = 10, options: loihi.LoihiOptions | None = None, policy: str = "best",
                  encoder: str = "deterministic") -> dict:
     """Float PopSAN vs simulated Loihi on the same evaluation episodes (paper Table 1, rows 1-2)."""
+    started = time.perf_counter()
     pol = load_run(run_dir, policy)
     trained_encoding = pol.cfg.encoding
     net, post = deployed_popsan(pol, "loihi", encoder)
@@ -86,13 +89,16 @@ def loihi_report(run_dir, episodes: int = 10, options: loihi.LoihiOptions | None
               "overflows": {"current_wraps": c.current_wraps, "voltage_saturations": c.voltage_saturations},
               "simulator_inferences_per_second": round(speed, 1)}
     if sim.opt == loihi.LoihiOptions() and encoder == "deterministic":  # the deployed chip: kept for `report`
-        keep(Path(run_dir) / loihi_result(policy), result)
+        keep(Path(run_dir) / loihi_result(policy), result, started)
     return result
 
 
-def keep(path: Path, result: dict) -> None:
-    """Save a result beside its run for ``report``; where the folder cannot be written, say so and
-    keep the result (it is still printed) rather than lose the whole simulation to a traceback."""
+def keep(path: Path, result: dict, started: float) -> None:
+    """Save a result beside its run for ``report``, with its provenance (commit, machine, library
+    versions, and the wall seconds since ``started``, a ``time.perf_counter()``); where the folder
+    cannot be written, say so and keep the result (it is still printed) rather than lose the whole
+    simulation to a traceback."""
+    result["provenance"] = provenance(time.perf_counter() - started)
     try:
         write_json(path, result)
     except OSError as exc:
@@ -201,6 +207,7 @@ def training_observations(run_dir, normalizer, limit: int = 20_000) -> torch.Ten
 def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int = 10,
                 factors=conversion.FACTORS, policy: str = "best") -> dict:
     """Convert a ``--actor popmlp`` TD3/DDPG run, grid-search the factor, report returns (JSON-ready)."""
+    started = time.perf_counter()
     pol = load_run(run_dir, policy)
     cfg = pol.cfg
     if cfg.actor != "popmlp":
@@ -226,7 +233,7 @@ def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int 
               "held_out_mean_return": float(held.mean()), "held_out_std_return": float(held.std()),
               "dnn_mean_return": float(dnn.mean()),
               "grid": {str(g): round(float(r.mean()), 2) for g, r in search.items()}}
-    keep(Path(run_dir) / conversion_result(timesteps, reset, policy), result)
+    keep(Path(run_dir) / conversion_result(timesteps, reset, policy), result, started)
     return result
 
 

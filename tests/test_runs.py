@@ -2,6 +2,7 @@
 runs, resume refusing changed options, options an algorithm does not use, the recorded command,
 best and final policies, metrics.csv and the spike monitor."""
 import json
+import os
 import subprocess
 import sys
 
@@ -320,6 +321,10 @@ def test_loihi_and_convert_deploy_the_best_policy_by_default(tmp_path, monkeypat
     assert loihi_report(tmp_path / "popsan", episodes=1, policy="final")["policy_step"] == 900
     conv = convert_run(tmp_path / "popmlp", episodes=1, factors=(1.0,))
     assert (conv["policy"], conv["policy_step"]) == ("best", 600)
+    for kept in ("popsan/loihi.json", "popmlp/conversion_T5_hard.json"):  # each post-step says what made it
+        made = json.loads((tmp_path / kept).read_text())["provenance"]
+        assert made["commit"] == json.loads((tmp_path / kept.split("/")[0] / "config.json").read_text())["commit"]
+        assert made["machine"]["cores"] == os.cpu_count() and made["wall_seconds"] > 0
 
 
 def test_shipped_checkpoints_load_and_retrain_loudly(tmp_path, capsys):
@@ -502,6 +507,8 @@ def test_evaluate_held_out_uses_unseen_episodes_and_keeps_its_result(tmp_path, c
     printed = json.loads(capsys.readouterr().out)
     kept = json.loads((tmp_path / "r" / "heldout.json").read_text())
     assert printed["seeds"] == "held-out" and kept["mean_return"] == printed["mean_return"]
+    assert set(kept["provenance"]) == {"version", "commit", "machine", "wall_seconds"}
+    assert set(kept["provenance"]["machine"]["libraries"]) == {"torch", "gymnasium", "mujoco", "numpy"}
     assert kept["policy_sha256"] == file_sha256(policy_path(tmp_path / "r", "best"))  # the shipped run keeps policy.pt
     assert main(["evaluate", str(tmp_path / "r"), "--episodes", "2"]) == 0
     assert json.loads(capsys.readouterr().out)["seeds"] == "evaluation"  # the plain command is unchanged

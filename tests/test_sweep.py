@@ -3,6 +3,7 @@ on every backend (local pool; Ray on a local 2-CPU cluster; SLURM through submit
 executor) with identical progress.csv, a killed sweep continues exactly, and a failing run is
 reported with its log and the command to rerun it alone."""
 import csv
+import dataclasses
 import os
 import signal
 import subprocess
@@ -77,7 +78,24 @@ def test_the_price_of_a_spiking_run_grows_with_its_timesteps(tmp_path):
     rows = {r["run"]: r["cpu_hours_left"] for r in sweep.dry_run(sweep.load_spec(spec), tmp_path / "out")["list"]}
     five, twenty_five = rows["ratesan/hopper-v5/timesteps=5/seed0"], rows["ratesan/hopper-v5/timesteps=25/seed0"]
     assert twenty_five / five == pytest.approx(0.68 + 0.32 * 5, rel=0.01)
-    assert rows["deep/hopper-v5/seed0"] == pytest.approx(1_000_000 / 250 / 3600, abs=0.01)
+    assert rows["deep/hopper-v5/seed0"] == pytest.approx(1_000_000 / sweep.STEPS_PER_SECOND[("off", "mlp")] / 3600,
+                                                         abs=0.01)
+
+
+def test_the_dry_run_price_matches_the_committed_wall_times_of_the_1m_column():
+    """The 1M HalfCheetah column's dry-run price per row is its runs' mean training wall time (to 1%), from
+    the run records committed with it (before calibration it priced the column at 14 CPU-hours; it took 23.4)."""
+    from popsan_lite.course.paths import RESULTS
+    from popsan_lite.rl.runs import read_progress
+
+    records = RESULTS / "table1_halfcheetah_1m" / "run_records"
+    tasks = sweep.expand(sweep.load_spec("table1_halfcheetah_1m"))
+    for row in {t.row for t in tasks}:
+        runs = [t for t in tasks if t.row == row]
+        walls = [read_progress(records / t.name / "progress.csv")[-1]["wall_seconds"] for t in runs]
+        train_only = [dataclasses.replace(t, convert=[], loihi=None, heldout=None) for t in runs]
+        priced = [sweep.estimate_seconds(t) for t in train_only]
+        assert sum(priced) == pytest.approx(sum(walls), rel=0.01), row
 
 
 def test_local_sweep_writes_runs_posts_and_report_and_reruns_as_a_no_op(reference):
@@ -180,6 +198,15 @@ def test_slurm_job_requeues_itself_and_resumes():
     ('[[row]]\nname = "x"\nsteps = 300.5\n', "--steps must be a whole number, got 300.5"),
     ('[[row]]\nname = "x"\ntarget_noise = nan\n', "--target-noise must be a finite number, got nan"),
     ('[grid]\nseed = []\n[[row]]\nname = "x"\n', r"seed = \[\] in row 'x' \(or \[grid\]\) is an empty axis"),
+    # a row's folder outside --out (".." trained into the parent folder before)
+    ('[[row]]\nname = ".."\n', r"row '\.\.' makes the run folder '\.\./pendulum-v1/seed0', which is not a folder inside"),
+    ('[[row]]\nname = "..."\n', "which is not a folder inside --out"),
+    # [report] is checked with the rest (smooth = "x" trained every run, then ended in a TypeError)
+    ('[report]\nsmooth = 0\n[[row]]\nname = "x"\n', r"\[report\] smooth in .* must be a whole number .* got 0"),
+    ('[report]\nsmooth = "x"\n[[row]]\nname = "x"\n', r"\[report\] smooth in .* got 'x'"),
+    ('[report]\nsmoth = 3\n[[row]]\nname = "x"\n', r"\[report\] in .* has unknown option\(s\) \['smoth'\]"),
+    ('[report]\nchip_equivalence_margin = 5\n[[row]]\nname = "x"\n', r"chip_equivalence_margin in .* \(0, 1\)"),
+    ('report = 3\n[[row]]\nname = "x"\n', r"\[report\] in .* must be a table"),
 ])
 def test_the_whole_spec_is_checked_before_anything_runs(text, message, tmp_path):
     """Post-step options, values and what cannot apply to a row are refused at --dry-run, in one sentence."""

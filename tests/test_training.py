@@ -144,10 +144,29 @@ def test_a_resumed_run_records_each_resume_and_the_report_lists_it(tmp_path, mon
     cfg = json.loads((tmp_path / "r" / "config.json").read_text())
     assert cfg["commit"] == started["commit"] and cfg["steps"] == 900
     assert [(r["step"], r["commit"]) for r in cfg["resumed"]] == [(600, "c0ffee")]
+    assert cfg["resumed"][0]["machine"] == started["machine"]  # the machine that continued it, too
     write_report(tmp_path, tmp_path / "rep")
     (row,) = list(csv.DictReader(open(tmp_path / "rep" / "runs.csv")))
     assert row["resumed"] == "from step 600 at c0ffee" and row["steps"] == "900"
     assert "1 of them resumed at `c0ffee`" in (tmp_path / "rep" / "table1.md").read_text()
+
+
+def test_config_json_records_the_machine_and_library_versions(tmp_path):
+    """A reviewer on another machine can tell which CPU, cores and library versions made a run."""
+    import platform
+    from importlib import metadata
+
+    import torch
+
+    train(tiny("td3", "mlp", steps=300, eval_every=300), tmp_path / "r", progress=False)
+    m = json.loads((tmp_path / "r" / "config.json").read_text())["machine"]
+    assert m["cores"] == os.cpu_count() and m["cpu"] and m["python"] == platform.python_version()
+    assert m["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert m["libraries"] == {name: metadata.version(name) for name in ("torch", "gymnasium", "mujoco", "numpy")}
+    from popsan_lite.rl.config import TrainConfig
+    old = json.loads((tmp_path / "r" / "config.json").read_text())
+    del old["machine"]  # a run folder written before the machine was recorded still loads
+    assert TrainConfig.from_dict(old).machine is None
 
 
 def test_resume_after_kill_9(tmp_path):

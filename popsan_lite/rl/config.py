@@ -205,8 +205,12 @@ class TrainConfig:
     version: str = option("popsan_lite version", "", kind="bookkeeping")
     commit: str = option("git commit of the code that trained the run", "", kind="bookkeeping")
     command: str = option("the command line that started the run", "", kind="bookkeeping")
-    resumed: list | None = option("each time the run was resumed: the step it continued from and the commit and "
-                                  "version of the code that continued it (None: never resumed)", kind="bookkeeping")
+    machine: dict | None = option("the machine and libraries that started the run: CPU model and cores, torch's CPU "
+                                  "kernels, OS, Python, and the torch, gymnasium, MuJoCo and NumPy versions "
+                                  "(rl/provenance.py; None: written before it was recorded)", kind="bookkeeping")
+    resumed: list | None = option("each time the run was resumed: the step it continued from and the commit, "
+                                  "version and machine of the code that continued it (None: never resumed)",
+                                  kind="bookkeeping")
 
     def __post_init__(self):
         if self.algo not in ALGOS:

@@ -34,7 +34,6 @@ import json
 import math
 import os
 import pickle
-import subprocess
 import tempfile
 import time
 import zipfile
@@ -240,18 +239,6 @@ def plot_curve(path: Path, rows: list[list], title: str) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     atomic_write_bytes(path, buf.getvalue())
-
-
-def git_commit() -> str:
-    """The commit of the package's source tree, with ``-dirty`` for uncommitted changes ("" if none)."""
-    try:
-        here = Path(__file__).resolve().parent
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
-                               capture_output=True, text=True, timeout=5).stdout.strip()
-        return out.stdout.strip() + ("-dirty" if dirty else "") if out.returncode == 0 else ""
-    except (OSError, subprocess.SubprocessError):
-        return ""
 
 
 # -- the folder -------------------------------------------------------------------------------

@@ -19,7 +19,8 @@ from .algorithms import LOOPS, build_agent
 from .artifacts import BEST_POLICY, CHECKPOINT, POLICY, PROGRESS, TENSORBOARD
 from .config import TrainConfig, UsageError, resume_config
 from .envs import env_spec, make_env
-from .runs import Run, RunFolder, git_commit, load_checkpoint, write_progress
+from .provenance import git_commit, machine
+from .runs import Run, RunFolder, load_checkpoint, write_progress
 
 
 def resolve_device(name: str) -> torch.device:
@@ -80,9 +81,10 @@ def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = T
         torch.set_num_threads(cfg.threads)
         torch.manual_seed(cfg.seed)
         if not resume:
-            cfg.version, cfg.commit, cfg.command = __version__, git_commit(), command
-        elif int(ckpt["step"]) < cfg.steps:  # a run trained by more than one commit says so, with the step of each
-            cfg.resumed = [*(cfg.resumed or []), {"step": int(ckpt["step"]), "commit": git_commit(), "version": __version__}]
+            cfg.version, cfg.commit, cfg.command, cfg.machine = __version__, git_commit(), command, machine()
+        elif int(ckpt["step"]) < cfg.steps:  # a run trained by more than one commit or machine says so, with each step
+            cfg.resumed = [*(cfg.resumed or []), {"step": int(ckpt["step"]), "commit": git_commit(), "version": __version__,
+                                                  "machine": machine()}]
         eval_env = make_env(cfg.env, cfg.max_ep_len)
         spec = env_spec(eval_env)
         agent = build_agent(cfg, spec)

@@ -11,7 +11,9 @@ A spec (TOML, read with the standard library's ``tomllib``; the shipped ones are
   ``loihi = {episodes = 10}``;
 * ``[post]``: post-steps for every row; ``heldout = {episodes = 10}`` re-evaluates each run's best
   policy on held-out episodes (``evaluate --held-out``: Table 1's column (c));
-* ``[report]``: ``report`` runs over the sweep folder at the end (``smooth = 3``).
+* ``[report]``: ``report`` runs over the sweep folder at the end (``smooth = 3``, the curves' moving
+  average in evaluations); ``chip_equivalence_margin = 0.05`` pre-registers the margin of the chip's
+  equivalence test (a fraction of the float return), written before the runs start.
 
 Every grid point is one run folder whose name is made from the point itself
 (``<row>/<env>/<axis>=<value>.../seed<seed>``), so the same spec always maps to the same
@@ -71,11 +73,13 @@ from .report import write_report
 
 SPECS = Path(__file__).resolve().parent / "specs"
 PROG = [sys.executable, "-m", "popsan_lite"]
-# Environment steps per second of one training process at 1 torch thread on this project's 2-core
-# machine (``bench speed``'s training loop on HalfCheetah-v5 sizes: PopSAN-TD3 130, deep TD3 253;
-# RateSAN and probabilistic encoding have no NumPy acting path; SAC does two actor passes, PPO
-# counts environment steps of its 10 environments). For --dry-run's estimate only.
-STEPS_PER_SECOND = {("off", "popsan"): 125.0, ("off", "mlp"): 250.0, ("off", "ratesan"): 60.0, ("off", "popmlp"): 220.0,
+# Environment steps per second of one training process at 1 torch thread, two such processes sharing this
+# project's 2-core machine, evaluations every 10k steps included. The off-policy PopSAN, deep and popmlp
+# rates are calibrated from the committed wall times of Table 1's 1M HalfCheetah column (mean over its 3
+# seeds: 14,009 s, 5,138 s and 8,901 s per 1M steps; tests/test_sweep.py checks them against those records);
+# the others are ``bench speed``'s training loop (RateSAN and probabilistic encoding have no NumPy acting
+# path; SAC does two actor passes, PPO counts environment steps of its 10 environments). For --dry-run only.
+STEPS_PER_SECOND = {("off", "popsan"): 71.4, ("off", "mlp"): 194.6, ("off", "ratesan"): 60.0, ("off", "popmlp"): 112.3,
                     ("ppo", "popsan"): 300.0, ("ppo", "mlp"): 900.0, ("ppo", "ratesan"): 200.0, ("ppo", "popmlp"): 800.0}
 # A spiking actor's forward and backward grow with its timesteps T; the rest of a step (the critics, the
 # environment, the replay buffer) does not. The share of a T = 5 step's time that does not grow with T,
@@ -190,7 +194,29 @@ def load_spec(name_or_path) -> dict:
                          f"{sorted(spec['post'])}")
     if not spec.get("row"):
         raise UsageError(f"{path} has no [[row]]: a sweep needs at least one named row of runs")
+    check_report_options(spec.get("report", {}), path)
     return spec
+
+
+REPORT_OPTIONS = {"smooth": "a whole number of evaluations of at least 1, e.g. smooth = 3",
+                  "chip_equivalence_margin": "a fraction of the float return in (0, 1), e.g. 0.05"}
+
+
+def check_report_options(table, path) -> None:
+    """``[report]``: known options with values of the right kind, checked before anything trains."""
+    if not isinstance(table, dict):
+        raise UsageError(f"[report] in {path} must be a table, e.g. [report] smooth = 3")
+    unknown = set(table) - set(REPORT_OPTIONS)
+    if unknown:
+        raise UsageError(f"[report] in {path} has unknown option(s) {sorted(unknown)}; it takes "
+                         f"{', '.join(REPORT_OPTIONS)}")
+    smooth = table.get("smooth", 3)
+    if isinstance(smooth, bool) or not isinstance(smooth, int) or smooth < 1:
+        raise UsageError(f"[report] smooth in {path} must be {REPORT_OPTIONS['smooth']}, got {smooth!r}")
+    margin = table.get("chip_equivalence_margin", 0.05)
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not 0 < margin < 1:
+        raise UsageError(f"[report] chip_equivalence_margin in {path} must be {REPORT_OPTIONS['chip_equivalence_margin']}, "
+                         f"got {margin!r}")
 
 
 def slug(text: str) -> str:
@@ -231,6 +257,9 @@ def expand(spec: dict) -> list[Task]:
             parts = [slug(row_name), slug(options.get("env", "Pendulum-v1"))]
             parts += [f"{k}={slug(value_text(point[k]))}" for k in keys if k not in ("env", "seed")]
             parts.append(f"seed{options.get('seed', 0)}")
+            if any(not part.strip(".") for part in parts):  # "", "." or "..": a folder outside --out, or none
+                raise UsageError(f"row {row_name!r} makes the run folder {'/'.join(parts)!r}, which is not a folder "
+                                 "inside --out; give the row a name with letters or digits in it")
             name = "/".join(parts)
             if name in names:
                 raise UsageError(f"two grid points map to the run folder {name}; give the rows different names")
@@ -463,7 +492,8 @@ def dry_run(spec: dict, root: Path) -> dict:
     counts = {s: sum(r["state"] == s for r in rows) for s in ("done", "trained", "partial", "new")}
     return {"sweep": spec["sweep"]["name"], "out": str(root), "runs": len(rows), "states": counts,
             "environment_steps": total_steps, "cpu_hours_left_estimate": round(seconds / 3600, 1),
-            "estimate_basis": "measured 1-thread training speeds on a 2-core machine (study/sweep.STEPS_PER_SECOND)",
+            "estimate_basis": "1-thread training speeds on a 2-core machine, calibrated on the committed 1M runs "
+                              "(study/sweep.STEPS_PER_SECOND)",
             "list": rows}
 
 
