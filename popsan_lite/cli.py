@@ -29,7 +29,9 @@ import argparse
 import dataclasses
 import json
 import shlex
+import signal
 import sys
+import threading
 import typing
 from pathlib import Path
 
@@ -112,6 +114,11 @@ def add_encoder_option(parser: argparse.ArgumentParser) -> None:
                         help="the deployed encoder: deterministic (the chip's integer IF encoder, as the authors deployed "
                              "every policy, also those trained with probabilistic encoding) or probabilistic "
                              "(Bernoulli spikes) (default: deterministic)")
+
+
+def add_force_option(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument("--force", action="store_true",
+                        help=f"overwrite {what} if it exists (never a run folder's own files)")
 
 
 def add_episodes_option(parser: argparse.ArgumentParser, default: int) -> None:
@@ -276,10 +283,11 @@ def _export_nir(p, argv):
     p.add_argument("--dt", type=float, default=DEFAULT_DT,
                    help=f"seconds per PopSAN timestep; time constants are written for it (default: {DEFAULT_DT:g}, snnTorch's)")
     add_policy_option(p)
+    add_force_option(p, "OUT")
 
     def run(args):
         from .commands import export_nir_run
-        return export_nir_run(args.run_dir, args.out, args.policy, args.dt)
+        return export_nir_run(args.run_dir, args.out, args.policy, args.dt, args.force)
     return run
 
 
@@ -331,13 +339,14 @@ def _rollout(p, argv):
     p.add_argument("--episode", type=int, default=0, help="which evaluation episode (its seed) (default: 0)")
     p.add_argument("--steps", type=int, default=300, help="at most this many steps (default: 300)")
     p.add_argument("--size", type=int, default=240, help="frame width in pixels (default: 240)")
+    add_force_option(p, "--out")
 
     def run(args):
         from .render import render_rollout
         if args.episode < 0:
             raise UsageError(f"--episode must be >= 0, got {args.episode}")
         return render_rollout(args.run_dir, args.out, args.policy, args.loihi, args.episode,
-                              at_least_one(args.steps, "--steps"), at_least_one(args.size, "--size"))
+                              at_least_one(args.steps, "--steps"), at_least_one(args.size, "--size"), force=args.force)
     return run
 
 
@@ -433,12 +442,25 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM (a scheduler's or ``kill``'s stop), raised like KeyboardInterrupt so that the command ends
+    the way Ctrl-C ends it: files written whole, and a sentence saying how to continue."""
+
+
+def _terminate(signum, frame):
+    raise Terminated
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = build_parser(argv).parse_args(argv)
     except SystemExit as exc:  # --help, or a malformed command line (reported by Parser.error)
         return int(exc.code or 0)
+    # sweep keeps SIGTERM's default: its death ends its trainers with it (PR_SET_PDEATHSIG), where the
+    # exception would wait for them to finish
+    in_main_thread = threading.current_thread() is threading.main_thread() and args.command != "sweep"
+    before = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
     try:
         result = args.handler(args)
     except UsageError as exc:
@@ -447,6 +469,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("\ninterrupted; a run continues from its last checkpoint with --resume", file=sys.stderr)
         return 130
+    except Terminated:
+        print("\nterminated (SIGTERM); a run continues from its last checkpoint with --resume", file=sys.stderr)
+        return 128 + signal.SIGTERM
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, before)
     if isinstance(result, int):
         return result
     if result is not None:

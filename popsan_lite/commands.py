@@ -16,13 +16,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .files import write_json
 from .neuromorphic import backends, energy, loihi, nir
 from .rl.artifacts import CHECKPOINT, conversion_result, heldout_result, loihi_result
 from .rl.config import UsageError
 from .rl.evaluation import evaluation_seeds, held_out_seeds
 from .rl.policy import load_run
 from .rl.provenance import provenance
-from .rl.runs import load_checkpoint, writable_file, write_json
+from .rl.runs import load_checkpoint, output_file
 from .snn.networks import MLPActor
 from .study import bench, conversion
 
@@ -237,10 +238,10 @@ def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int 
     return result
 
 
-def export_nir_run(run_dir, out, policy: str = "best", dt: float = nir.DEFAULT_DT) -> dict:
+def export_nir_run(run_dir, out, policy: str = "best", dt: float = nir.DEFAULT_DT, force: bool = False) -> dict:
     if not (dt > 0 and math.isfinite(dt)):
         raise UsageError(f"--dt must be a positive number of seconds, got {dt}")
-    writable_file(out, "export-nir OUT")
+    output_file(out, "export-nir OUT", force)
     pol = load_run(run_dir, policy)
     net, _ = pol.popsan("export-nir")
     return {"written": str(nir.export_nir(net, out, dt)), "layers": len(net.snn.layers), "dt_seconds": dt,

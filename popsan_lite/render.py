@@ -13,11 +13,12 @@ from pathlib import Path
 import numpy as np
 
 from .commands import deployed_popsan
+from .files import atomic_write_bytes
 from .neuromorphic import loihi
 from .rl.config import UsageError
 from .rl.evaluation import evaluation_seeds
 from .rl.policy import load_run
-from .rl.runs import atomic_write_bytes, writable_file
+from .rl.runs import output_file
 
 
 def is_mujoco(env_id: str) -> bool:
@@ -95,10 +96,11 @@ def side_by_side(*clips: list) -> list:
 
 
 def render_rollout(run_dirs, out, policy: str = "best", chip: bool = False, episode: int = 0, max_steps: int = 300,
-                   size: int = 240, fps: int = 30) -> dict:
-    """One evaluation episode of each run (side by side when several) as an animated GIF at ``out``."""
+                   size: int = 240, fps: int = 30, force: bool = False) -> dict:
+    """One evaluation episode of each run (side by side when several) as an animated GIF at ``out``
+    (a file that exists already only with ``force``, never a run folder's own file)."""
     run_dirs = [run_dirs] if isinstance(run_dirs, (str, Path)) else list(run_dirs)
-    writable_file(out, "rollout --out")  # before the episodes are rendered
+    output_file(out, "rollout --out", force)  # before the episodes are rendered
     clips, returns = [], []
     for d in run_dirs:
         frames, ret = rollout_frames(d, policy, chip, episode, max_steps, size)

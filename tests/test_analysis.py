@@ -287,6 +287,56 @@ def test_report_out_must_be_a_writable_folder(tmp_path):
         write_report(tmp_path / "missing", tmp_path / "out")
 
 
+def test_copies_of_one_run_count_once_and_links_are_named(tmp_path):
+    """Three copies of one seed's run folder were counted as three seeds; a symbolic link to a run
+    folder was skipped without a word. Now the copies count once (the furthest-trained kept) and
+    the link and the copies are named with their reasons."""
+    import os
+
+    runs = tmp_path / "runs"
+    write_run(runs, "a/seed0", "td3", "popsan", "Hopper-v5", 0, [(10, 100.0), (20, 150.0)])
+    for copy in ("b/seed0", "c/seed0"):
+        shutil.copytree(runs / "a/seed0", runs / copy)
+    write_run(runs, "d/seed0", "td3", "popsan", "Hopper-v5", 0, [(10, 100.0), (20, 150.0), (30, 170.0)])  # trained further
+    write_run(tmp_path / "elsewhere", "seed10", "td3", "popsan", "Hopper-v5", 10, [(10, 300.0)])
+    os.symlink(tmp_path / "elsewhere" / "seed10", runs / "linked")
+    out = write_report(runs, tmp_path / "report")
+    assert out["runs"] == 1
+    reasons = {Path(s["path"]).relative_to(runs).as_posix(): s["reason"] for s in out["skipped"]}
+    assert set(reasons) == {"a/seed0", "b/seed0", "c/seed0", "linked"}
+    assert reasons["b/seed0"].startswith("the same run as d/seed0 (td3-popsan on Hopper-v5, seed 0")
+    assert "counted once" in reasons["a/seed0"] and "symbolic link" in reasons["linked"]
+    (row,) = [r for r in table(find_runs(runs))[1] if r["method"] == "TD3 PopSAN"]
+    assert row["Hopper-v5 seeds"] == "1"
+
+
+def test_a_full_disk_leaves_the_report_as_it_was(tmp_path, monkeypatch):
+    """report --out on a full disk: an OSError traceback, half a report and a .run_records.tmp before;
+    now one sentence, every earlier file as it was, and no temporary file."""
+    import errno
+
+    from popsan_lite import files
+    from popsan_lite.study import report
+
+    write_run(tmp_path / "runs", "a", "td3", "popsan", "Hopper-v5", 0, [(10, 100.0)])
+    write_report(tmp_path / "runs", tmp_path / "report")
+    before = {p.relative_to(tmp_path / "report"): p.read_bytes() for p in (tmp_path / "report").rglob("*") if p.is_file()}
+    write_run(tmp_path / "runs", "b", "td3", "popsan", "Hopper-v5", 10, [(10, 300.0)])
+    real, calls = files.atomic_write_bytes, {"n": 0}
+
+    def fills_up(path, data):
+        calls["n"] += 1
+        if calls["n"] > 4:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(path, data)
+    for module in (files, report):
+        monkeypatch.setattr(module, "atomic_write_bytes", fills_up)
+    with pytest.raises(UsageError, match=r"is full \(No space left on device\); report wrote nothing there"):
+        write_report(tmp_path / "runs", tmp_path / "report")
+    after = {p.relative_to(tmp_path / "report"): p.read_bytes() for p in (tmp_path / "report").rglob("*") if p.is_file()}
+    assert after == before and not [p for p in (tmp_path / "report").iterdir() if p.name.startswith(".")]
+
+
 def test_column_c_is_each_seeds_best_policy_on_held_out_episodes(tmp_path):
     """Training rows read heldout.json, Loihi rows their held-out chip return, DNN-SNN rows the
     conversion's held-out return; a stale heldout.json is left out and named."""

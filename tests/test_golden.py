@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent / "golden"))
-from pinned_run import GOLDEN, pinned_env, run_pinned
+from pinned_run import GOLDEN, TREE, pinned_env, run_pinned
 
 CASES = json.loads(GOLDEN.read_text())
 
@@ -25,6 +25,7 @@ CASES = json.loads(GOLDEN.read_text())
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_same_seed_gives_the_golden_progress(name, tmp_path):
     got = run_pinned(name, tmp_path / name)
+    assert Path(got["package"]).resolve().is_relative_to(TREE)  # the tree under test trained it
     assert got["progress"] == CASES[name]["progress"]
     assert got["weights"] == CASES[name]["weights"]
 
@@ -36,6 +37,22 @@ def test_the_golden_check_fails_when_the_learning_code_changes(name, mutation, t
     assert got["weights"] != CASES[name]["weights"]
     if mutation == "polyak":  # and the off-policy runs' returns show it too
         assert got["progress"] != CASES[name]["progress"]
+
+
+def test_the_child_imports_the_tree_under_test_not_the_installed_package(tmp_path):
+    """Run from a copy of the repository, the child imported whatever popsan_lite was installed; now the copy's."""
+    import shutil
+    import subprocess
+
+    copy = tmp_path / "copy"
+    shutil.copytree(TREE / "popsan_lite", copy / "popsan_lite", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(TREE / "tests" / "golden", copy / "tests" / "golden")
+    probe = ("import sys; sys.path.insert(0, sys.argv[1]); from pinned_run import pinned_env; import subprocess; "
+             "print(subprocess.run([sys.executable, '-c', 'import popsan_lite; print(popsan_lite.__file__)'], "
+             "env=pinned_env(), capture_output=True, text=True, check=True).stdout)")
+    done = subprocess.run([sys.executable, "-c", probe, str(copy / "tests" / "golden")], capture_output=True, text=True,
+                          check=True, cwd=tmp_path)
+    assert Path(done.stdout.strip()) == copy / "popsan_lite" / "__init__.py"
 
 
 def test_the_pin_overrides_the_callers_dispatch(monkeypatch):

@@ -67,11 +67,46 @@ def test_a_submission_that_does_not_run_costs_only_its_own_points(tmp_path):
     assert marks["01.lif_step"][0] == 0 and "SyntaxError" in marks["01.lif_step"][1]
 
 
-def test_the_grade_command_says_what_is_wrong_in_one_sentence(tmp_path):
+def test_the_grade_command_says_what_is_wrong_in_one_sentence(tmp_path, read_only_dir):
+    (tmp_path / "class" / "s").mkdir(parents=True)
+    (tmp_path / "nobody").mkdir()
+    nbformat.write(nbformat.read(NOTEBOOKS / GRADED[0], as_version=4), tmp_path / "class" / "s" / GRADED[0])
     for args, message in ((["grade", str(tmp_path / "none"), "--seed", "1"], "is not a folder"),
-                          (["grade", str(tmp_path), "--seed", "1"], "holds no student folders")):
+                          (["grade", str(tmp_path / "nobody"), "--seed", "1"], "holds no student folders"),
+                          # before: a correct submission scored 0, grades.csv was written and the exit was 0
+                          (["grade", str(tmp_path / "class"), "--seed", "-1"], "--seed must lie in [0, 2^32 - 1]"),
+                          (["grade", str(tmp_path / "class"), "--seed", "1", "--timeout", "0"],
+                           "--timeout must be a positive number of seconds per notebook, got 0.0"),
+                          (["grade", str(tmp_path / "class"), "--seed", "1", "--timeout", "nan"],  # was a traceback
+                           "--timeout must be a positive number of seconds per notebook, got nan"),
+                          (["grade", str(tmp_path / "class"), "--seed", "1", "--out", str(read_only_dir)],
+                           "grade --out"),
+                          ):
         proc = subprocess.run([sys.executable, "-m", "popsan_lite", *args], capture_output=True, text=True)
-        assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+        assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, (args, proc.stderr)
+        assert proc.stderr.strip().count("\n") == 0
+    assert not (tmp_path / "class" / "grades.csv").exists()  # nothing ran, nothing was written
+
+
+def test_an_empty_or_unreadable_submission_is_graded_out_of_the_course_and_every_diagnosis_is_kept(tmp_path):
+    """An empty or garbage student folder showed 0/0, and of two unreadable notebooks one diagnosis was lost."""
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "garbage").mkdir()
+    (tmp_path / "garbage" / GRADED[0]).write_bytes(b"\x00 not a notebook")
+    (tmp_path / "garbage" / GRADED[1]).write_text("{ truncated")
+    result = grade_folder(tmp_path, seed=1)
+    assert result["exercises"] == ["01.firing_count", "01.lif_step", "04.polyak_average", "04.target_action",
+                                   "04.td3_target"]  # out of the course's exercises of the notebooks handed in
+    garbage = result["students"]["garbage"]
+    assert garbage["01.lif_step"] == (0, f"{GRADED[0]} is not a readable notebook")
+    assert result["notes"] == {"empty": ["no notebook (*.ipynb) in empty/"],
+                               "garbage": [f"{GRADED[0]} is not a readable notebook",
+                                           f"{GRADED[1]} is not a readable notebook"]}
+    rows = list(csv.DictReader(open(tmp_path / "grades.csv")))
+    assert [(r["student"], r["total"], r["out_of"]) for r in rows] == [("empty", "0", "5"), ("garbage", "0", "5")]
+    feedback = list(csv.DictReader(open(tmp_path / "feedback.csv")))
+    assert {"student": "garbage", "exercise": "-", "points": "0",
+            "feedback": f"{GRADED[1]} is not a readable notebook"} in feedback
 
 
 # -- nbgrader: the same checkers as nbgrader's hidden tests ----------------------------------------------------
@@ -156,3 +191,32 @@ def test_the_nbgrader_command_says_what_is_wrong_in_one_sentence(tmp_path):
     done = subprocess.run([sys.executable, "-m", "popsan_lite", "nbgrader", str(tmp_path / "d"), "--seed", "1",
                            "--notebooks", "one"], capture_output=True, text=True)
     assert done.returncode == 2 and done.stderr.strip().count("\n") == 0 and "notebook numbers such as 01,02" in done.stderr
+    (tmp_path / "c" / "nbgrader_config.py").write_text("c = get_config()  # the lecturer's own settings\n")
+    with pytest.raises(UsageError, match="nbgrader_config.py exists and is not the one this command writes"):
+        write_course(tmp_path / "c", seed=1, numbers=["01"], force=False)
+    assert "lecturer's own" in (tmp_path / "c" / "nbgrader_config.py").read_text()
+
+
+def test_course_commands_into_folders_they_cannot_write_or_from_nowhere_are_one_sentence(tmp_path, read_only_dir):
+    """nbgrader and notebooks into a read-only folder, notebooks --force onto its own source, nbgrader with
+    POPSAN_LITE_NOTEBOOKS wrong: tracebacks or 'the notebooks are ' with nothing after it before."""
+    import os
+    import shutil
+
+    def run(*args, **env):
+        return subprocess.run([sys.executable, "-m", "popsan_lite", *args], capture_output=True, text=True,
+                              env={**os.environ, **env})
+    for args, message in ((["nbgrader", str(read_only_dir), "--seed", "1", "--notebooks", "01"], "nbgrader DEST"),
+                          (["notebooks", str(read_only_dir)], "notebooks DEST")):
+        done = run(*args)
+        assert done.returncode == 2 and message in done.stderr and "not writable" in done.stderr, done.stderr
+        assert "Traceback" not in done.stderr and done.stderr.strip().count("\n") == 0
+    mine = tmp_path / "mine"
+    shutil.copytree(NOTEBOOKS, mine, ignore=shutil.ignore_patterns("_build", "site", "results", "checkpoints"))
+    before = {p.name: p.read_bytes() for p in mine.glob("*.ipynb")}
+    done = run("notebooks", str(mine), "--force", POPSAN_LITE_NOTEBOOKS=str(mine))
+    assert done.returncode == 2 and "is where the notebooks are copied from" in done.stderr, done.stderr
+    assert {p.name: p.read_bytes() for p in mine.glob("*.ipynb")} == before  # the files are intact
+    done = run("nbgrader", str(tmp_path / "course"), "--seed", "1", POPSAN_LITE_NOTEBOOKS=str(tmp_path / "nowhere"))
+    assert done.returncode == 2 and "no notebooks were found at" in done.stderr and "POPSAN_LITE_NOTEBOOKS" in done.stderr
+    assert "the notebooks are" not in done.stderr

@@ -93,3 +93,22 @@ def test_every_image_and_file_the_readme_links_exists_and_its_figure_is_drawn_by
     spec.loader.exec_module(module)
     out = module.main(tmp_path / "popsan.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+
+
+def test_a_repository_that_is_not_on_github_is_one_sentence():
+    """``site --repository`` (checked without Sphinx, so in every environment): an address holding markup, such
+    as ``"onmouseover="``, was accepted before."""
+    from popsan_lite.course.site import check_repository
+    from popsan_lite.rl.config import UsageError
+
+    assert check_repository(None) == "" and check_repository("https://github.com/a/b/") == "https://github.com/a/b"
+    assert check_repository("https://github.com/combra-lab/pop-spiking-deep-rl") == \
+        "https://github.com/combra-lab/pop-spiking-deep-rl"
+    for bad in ("https://gitlab.com/a/b", "github.com/a/b", "https://github.com/a",
+                'https://github.com/a/b"onmouseover="alert(1)', "https://github.com/a/b c", "https://github.com/a/..",
+                "https://github.com/-a/b", "https://github.com/a/b/tree/main"):  # markup, or not an OWNER/REPO
+        with pytest.raises(UsageError, match="must be a GitHub address https://github.com/OWNER/REPO"):
+            check_repository(bad)
+    for bad in ('main"><script>', "a..b", ""):
+        with pytest.raises(UsageError, match="--branch must be a git branch name"):
+            check_repository("https://github.com/a/b", bad)

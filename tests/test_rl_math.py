@@ -150,6 +150,27 @@ def test_sac_soft_target_by_hand():
     assert logp.tolist() == pytest.approx([-HALF_LOG_2PI, -0.5513769], abs=1e-6)
 
 
+def test_sac_actor_loss_by_hand_keeps_its_entropy_term():
+    """L_pi = mean_B (alpha log pi(a~|s) - min_i Q_i(s, a~)) on hand numbers: an actor loss without its
+    entropy term (alpha log pi) is off by 0.2 * 0.7351577 here, which only the golden run caught before."""
+    agent = SAC(make_config("sac", "mlp", hidden=(1, 1)), SPEC)
+    zero_actor(agent.actor_)
+    linear_critic(agent.qs[0], 2.0, 1.0)  # Q_1 = 2 s + a
+    linear_critic(agent.qs[1], 1.0, 3.0)  # Q_2 = s + 3 a
+    b = batch(rew=[0.0, 0.0], done=[0.0, 0.0])
+    noise = torch.tensor([[0.0], [1.0]])  # u = (0, 1), a~ = (0, tanh 1 = 0.7615942)
+    s = b["obs"][:, 0].tolist()
+    q = [min(2 * s[0] + 0.0, s[0] + 0.0), min(2 * s[1] + 0.7615942, s[1] + 3 * 0.7615942)]
+    logp = [-HALF_LOG_2PI, -0.5513769]
+    want = sum(0.2 * lp - qi for lp, qi in zip(logp, q)) / 2
+    loss, info = agent.compute_loss_pi(b, noise)
+    assert loss.item() == pytest.approx(want, abs=1e-5)
+    assert abs(want - sum(-qi for qi in q) / 2) > 0.07  # the entropy term is large enough to be seen
+    assert info["entropy"].item() == pytest.approx(-sum(logp) / 2, abs=1e-6)
+    loss.backward()  # the gradient reaches the actor through the reparameterised action and log pi
+    assert all(p.grad is not None for p in agent.actor_.parameters())
+
+
 def test_ppo_clipped_surrogate_and_value_loss_by_hand():
     agent = PPO(make_config("ppo", "mlp", hidden=(1, 1), batch_size=2), SPEC)
     zero_actor(agent.actor_)  # mean = limit * tanh(0) = 0

@@ -77,13 +77,13 @@ def test_a_second_trainer_on_the_same_folder_is_refused_with_the_holders_pid(tmp
 
 
 def test_temporary_files_have_unique_names(tmp_path):
-    from popsan_lite.rl import runs
-    runs.atomic_write_bytes(tmp_path / "a.json", b"1")
-    runs.atomic_write_bytes(tmp_path / "a.json", b"2")
+    from popsan_lite import files
+    files.atomic_write_bytes(tmp_path / "a.json", b"1")
+    files.atomic_write_bytes(tmp_path / "a.json", b"2")
     assert (tmp_path / "a.json").read_bytes() == b"2" and sorted(p.name for p in tmp_path.iterdir()) == ["a.json"]
     plain = tmp_path / "plain"
     plain.write_bytes(b"")  # what an ordinary open() gives here (0666 less the umask), not mkstemp's 0600
-    assert (tmp_path / "a.json").stat().st_mode & 0o777 == plain.stat().st_mode & 0o777 == runs.FILE_MODE
+    assert (tmp_path / "a.json").stat().st_mode & 0o777 == plain.stat().st_mode & 0o777 == files.FILE_MODE
 
 
 def test_out_that_is_a_file_or_cannot_be_created(tmp_path, capsys):
@@ -137,6 +137,16 @@ def test_a_truncated_checkpoint_is_reported_as_damaged_with_the_intact_files(tmp
     best.write_bytes(b"PK\x03\x04 not really")
     with pytest.raises(UsageError, match=r"best_policy.pt is damaged .*use policy.pt .*--policy"):
         load_run(tmp_path / "run")
+    # train has no --policy: resuming beside a damaged policy file says what to do instead
+    train(tiny_td3(steps=300), tmp_path / "second", progress=False)
+    best = tmp_path / "second" / "best_policy.pt"
+    best.write_bytes(b"PK\x03\x04 not really")
+    with pytest.raises(UsageError, match=r"best_policy.pt is damaged .*--resume would go on writing beside it: move it "
+                                         r"out of the folder and rerun with --resume") as err:
+        train(None, tmp_path / "second", resume=True, steps=600, progress=False)
+    assert "--policy" not in str(err.value)
+    best.unlink()
+    assert train(None, tmp_path / "second", resume=True, steps=600, progress=False)["steps"] == 600
 
 
 # -- the configuration ----------------------------------------------------------------------------
@@ -455,6 +465,36 @@ def test_output_paths_are_checked_before_the_work(command, tmp_path, capsys):
         assert message in one_sentence(capsys, 2, argv)
 
 
+@pytest.mark.parametrize("command", ["export-nir", "rollout"])
+def test_no_command_writes_over_a_run_or_a_file_it_did_not_make(command, tmp_path, capsys):
+    """export-nir RUN RUN/best_policy.pt returned 0 over the run's policy; rollout --out RUN/checkpoint.pt destroyed
+    the checkpoint. A run's own files are refused even with --force; any other existing file needs --force."""
+    import shutil
+
+    from popsan_lite.course.paths import CHECKPOINTS
+
+    run = tmp_path / "run"
+    shutil.copytree(CHECKPOINTS / "ip_td3_popsan", run)
+    (run / "checkpoint.pt").write_bytes(b"stands in for the run's checkpoint")
+    before = {p.name: p.read_bytes() for p in run.iterdir()}
+
+    def argv(out, *extra):
+        return ([command, str(run), str(out)] if command == "export-nir" else
+                [command, str(run), "--out", str(out), "--steps", "3", "--size", "32"]) + list(extra)
+    for own in ("policy.pt", "checkpoint.pt", "config.json", "progress.csv"):
+        for extra in ((), ("--force",)):
+            err = one_sentence(capsys, 2, argv(run / own, *extra))
+            assert f"in the run folder {run}; writing there would destroy the run" in err
+    assert {p.name: p.read_bytes() for p in run.iterdir()} == before
+    mine = tmp_path / "notes.txt"
+    mine.write_text("a file this command did not make")
+    assert "already exists and this command did not make it; pass --force" in one_sentence(capsys, 2, argv(mine))
+    assert mine.read_text() == "a file this command did not make"
+    if command == "export-nir":  # (rollout needs OpenGL; its --force goes through the same check)
+        assert main(argv(mine, "--force")) == 0 and mine.read_bytes()[:4] == b"\x89HDF"
+        assert main(argv(run / "policy.nir")) == 0  # a new file beside the run's is fine
+
+
 def test_loihi_on_a_read_only_run_folder_prints_its_result(tmp_path, capsys):
     import os
     import shutil
@@ -483,7 +523,7 @@ def test_every_field_has_one_kind_and_only_method_fields_label_a_variant():
     base = make_config("td3", "popsan", "Hopper-v5")
     changed = {"steps": 5, "seed": 3, "eval_every": 7, "eval_episodes": 2, "max_ep_len": 50, "replay_size": 999,
                "start_steps": 11, "update_after": 12, "threads": 2, "metrics_every": 3}
-    assert set(changed) | {"device", "version", "commit", "command", "resumed"} == set(NOT_A_VARIANT)
+    assert set(changed) | {"device", "version", "commit", "command", "machine", "resumed"} == set(NOT_A_VARIANT)
     for name, value in changed.items():
         assert variant(make_config("td3", "popsan", "Hopper-v5", **{name: value})) == variant(base), name
     assert variant(make_config("td3", "popsan", "Hopper-v5", timesteps=15)) != variant(base)

@@ -200,13 +200,3 @@ def test_notebook_pages_have_download_and_colab_buttons_and_the_home_page_links_
     nb12 = (root / "notebooks" / "12_reproduction_at_scale.html").read_text()
     assert "| TD3 PopSAN" not in nb12, "the results table is printed as raw Markdown"
     assert "<td><p>TD3 PopSAN</p></td>" in nb12  # a table cell of the rendered table
-
-
-def test_a_repository_that_is_not_on_github_is_one_sentence():
-    from popsan_lite.course.site import check_repository
-    from popsan_lite.rl.config import UsageError
-
-    assert check_repository(None) == "" and check_repository("https://github.com/a/b/") == "https://github.com/a/b"
-    for bad in ("https://gitlab.com/a/b", "github.com/a/b", "https://github.com/a"):
-        with pytest.raises(UsageError, match="must be a GitHub address https://github.com/OWNER/REPO"):
-            check_repository(bad)

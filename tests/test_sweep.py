@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -198,6 +199,10 @@ def test_slurm_job_requeues_itself_and_resumes():
     ('[[row]]\nname = "x"\nsteps = 300.5\n', "--steps must be a whole number, got 300.5"),
     ('[[row]]\nname = "x"\ntarget_noise = nan\n', "--target-noise must be a finite number, got nan"),
     ('[grid]\nseed = []\n[[row]]\nname = "x"\n', r"seed = \[\] in row 'x' \(or \[grid\]\) is an empty axis"),
+    # an unknown option in [shared] or [grid] was blamed on the first row
+    ('[shared]\nstepz = 3\n[[row]]\nname = "a"\n', r"^'stepz' in \[shared\] is not a train option"),
+    ('[grid]\nsead = [1]\n[[row]]\nname = "a"\n', r"^'sead' in \[grid\] is not a train option"),
+    ('[grid]\nseed = 1\n[[row]]\nname = "a"\n', r"seed in \[grid\] must be a list of values"),
     # a row's folder outside --out (".." trained into the parent folder before)
     ('[[row]]\nname = ".."\n', r"row '\.\.' makes the run folder '\.\./pendulum-v1/seed0', which is not a folder inside"),
     ('[[row]]\nname = "..."\n', "which is not a folder inside --out"),
@@ -228,7 +233,7 @@ def test_sweep_options_are_checked(option, value, message, tmp_path):
 
 
 def test_a_second_sweep_over_one_folder_is_refused_with_the_holders_pid(tmp_path):
-    from popsan_lite.rl.runs import exclusive_lock
+    from popsan_lite.files import exclusive_lock
 
     with exclusive_lock(tmp_path / sweep.SWEEP_LOCK, str):  # this process holds it, as a running sweep would
         done = subprocess.run([sys.executable, "-m", "popsan_lite", "sweep", "smoke", "--out", str(tmp_path)],
@@ -245,8 +250,27 @@ def fake_trained_run(root, task):
     steps = task.config().steps
     (folder / "progress.csv").write_text(f"step,mean_return,std_return,episodes,wall_seconds\n{steps},1.0,0.0,1,1.0\n")
     for name in ("checkpoint.pt", "best_policy.pt", "policy.pt"):
-        (folder / name).write_bytes(f"{name} at step {steps}".encode())
+        with zipfile.ZipFile(folder / name, "w") as z:  # a zip archive, as torch.save writes
+            z.writestr("data", f"{name} at step {steps}")
     return folder
+
+
+def test_a_trained_run_without_an_intact_policy_is_not_done(tmp_path, capsys):
+    """sweep counted a run as done from its progress.csv when its checkpoint was damaged and no policy
+    file was left, then skipped or failed its post-steps. Now it is 'damaged', named in one sentence."""
+    task = next(t for t in sweep.expand(sweep.load_spec("smoke")) if t.convert)
+    folder = fake_trained_run(tmp_path, task)
+    (folder / "checkpoint.pt").write_bytes(b"damaged")
+    for name in ("best_policy.pt", "policy.pt"):
+        (folder / name).unlink()
+    assert sweep.state(tmp_path, task) == "damaged"
+    result = sweep.run_task(str(tmp_path), task)
+    assert not result["ok"] and "holds no best_policy.pt for its post-steps; train it again" in result["reason"]
+    (folder / "best_policy.pt").write_bytes(b"not an archive")
+    assert sweep.state(tmp_path, task) == "damaged"
+    assert "best_policy.pt is damaged" in sweep.damage(folder, task)
+    d = sweep.dry_run(sweep.load_spec("smoke"), tmp_path)
+    assert d["states"]["damaged"] == 1 and "damaged 1" in sweep.format_dry_run(d)
 
 
 def test_a_post_step_whose_policy_changed_is_made_again(tmp_path):
@@ -263,7 +287,8 @@ def test_a_post_step_whose_policy_changed_is_made_again(tmp_path):
             "policy_sha256": file_sha256(folder / "best_policy.pt")}
     (folder / result_file).write_text(json.dumps(made))
     assert sweep.state(tmp_path, task) == "done" and sweep.task_commands(tmp_path, task, 1) == []
-    (folder / "best_policy.pt").write_bytes(b"the best policy of a longer run")
+    with zipfile.ZipFile(folder / "best_policy.pt", "w") as z:
+        z.writestr("data", "the best policy of a longer run")
     assert sweep.state(tmp_path, task) == "trained"
     assert [c[3] for c in sweep.task_commands(tmp_path, task, 1)] == ["convert"]
     made["policy_sha256"] = file_sha256(folder / "best_policy.pt")

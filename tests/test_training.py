@@ -22,7 +22,7 @@ from popsan_lite.rl.algorithms import build_agent
 from popsan_lite.rl.config import UsageError, make_config
 from popsan_lite.rl.envs import EnvSpec
 from popsan_lite.rl.policy import load_run
-from popsan_lite.rl.runs import Run, load_checkpoint
+from popsan_lite.rl.runs import Run, load_checkpoint, read_progress
 from popsan_lite.rl.train import train
 from popsan_lite.snn.networks import ObsNormalizer
 
@@ -167,6 +167,28 @@ def test_config_json_records_the_machine_and_library_versions(tmp_path):
     old = json.loads((tmp_path / "r" / "config.json").read_text())
     del old["machine"]  # a run folder written before the machine was recorded still loads
     assert TrainConfig.from_dict(old).machine is None
+
+
+def test_sigterm_says_how_to_resume_and_the_run_resumes(tmp_path):
+    """SIGTERM ended a training run with exit 143 and printed nothing; it now says what SIGINT says."""
+    args = [sys.executable, "-m", "popsan_lite", "train", "--algo", "td3", "--actor", "mlp", "--env", "Pendulum-v1",
+            "--steps", "3000", "--start-steps", "200", "--update-after", "200", "--eval-every", "300",
+            "--eval-episodes", "1", "--hidden", "32", "32", "--quiet", "--out", str(tmp_path / "r")]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    progress, deadline = tmp_path / "r" / "progress.csv", time.time() + 120
+    while time.time() < deadline and not (progress.exists() and len(progress.read_text().splitlines()) >= 2):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    err = proc.communicate(timeout=60)[1]
+    assert proc.returncode == 143
+    assert "terminated (SIGTERM); a run continues from its last checkpoint with --resume" in err
+    assert "Traceback" not in err
+    stopped_at = int(read_progress(progress)[-1]["step"])
+    assert stopped_at < 3000  # stopped mid-run
+    done = subprocess.run(args[:4] + ["--out", str(tmp_path / "r"), "--resume", "--quiet"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert int(read_progress(progress)[-1]["step"]) == 3000
 
 
 def test_resume_after_kill_9(tmp_path):

@@ -21,6 +21,7 @@ from __future__ import annotations
 import ast
 import io
 import json
+import math
 import os
 import re
 import subprocess
@@ -29,10 +30,10 @@ from pathlib import Path
 
 import nbformat
 
-from ..rl.config import UsageError
-from ..rl.runs import atomic_write_csv
+from ..files import atomic_write_csv, writable_dir
+from ..rl.config import UsageError, check_seed
 from .exercises import CHECKERS, ExerciseError
-from .paths import solutions_file
+from .paths import NOTEBOOKS, solutions_file
 
 EXERCISE_TAG = "exercise"
 CHECK_CALL = re.compile(r"""exercise\(\s*["'](\d\d)\.(\w+)["']""")
@@ -154,56 +155,88 @@ def check_notebook(nb, seed: int) -> dict[str, tuple[int, str]]:
     return results
 
 
+UNREADABLE = "?"  # the key of a notebook that does not read (its diagnosis, kept in the feedback)
+
+
 def grade_notebook(path: Path, seed: int, timeout: float = TIMEOUT) -> dict[str, tuple[int, str]]:
-    """``check_notebook`` of one submitted notebook in a fresh Python process with a time limit."""
+    """``check_notebook`` of one submitted notebook in a fresh Python process with a time limit. A
+    notebook that does not read scores 0 on the exercises of the course's notebook of the same name
+    (``course_exercises``), and its diagnosis is kept under ``UNREADABLE``."""
     try:
         nb = nbformat.read(path, as_version=4)
     except Exception:
-        return {"?": (0, f"{path.name} is not a readable notebook")}
+        why = f"{path.name} is not a readable notebook"
+        return {UNREADABLE: (0, why), **{n: (0, why) for n in course_exercises(path.name)}}
     names = sorted(exercise_names(nb).values())
     env = {**os.environ, "POPSAN_SMOKE": "1", "PYTHONHASHSEED": "0"}
     try:
         proc = subprocess.run([sys.executable, "-m", "popsan_lite.course.grading", str(path), str(seed)],
                               capture_output=True, text=True, timeout=timeout, env=env)
     except subprocess.TimeoutExpired:
-        return {n: (0, f"the notebook's exercises ran longer than {timeout:.0f} s") for n in names}
+        return {n: (0, f"the notebook's exercises ran longer than {timeout:g} s") for n in names}
     if proc.returncode != 0 or not proc.stdout.strip():
         last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
         return {n: (0, f"grading the notebook failed: {last}") for n in names}
     return {k: tuple(v) for k, v in json.loads(proc.stdout.strip().splitlines()[-1]).items()}
 
 
+def course_exercises(name: str) -> list[str]:
+    """The exercises of the course's notebook called ``name`` (none for a name the course does not have)."""
+    path = NOTEBOOKS / name
+    try:
+        return sorted(exercise_names(nbformat.read(path, as_version=4)).values()) if path.is_file() else []
+    except Exception:
+        return []
+
+
+def check_grading_options(seed, timeout) -> None:
+    """``--seed`` and ``--timeout``, checked before any submission runs: a correct submission must never
+    score 0 because of the lecturer's typo."""
+    check_seed(seed)
+    if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not math.isfinite(timeout) or timeout <= 0:
+        raise GradingError(f"--timeout must be a positive number of seconds per notebook, got {timeout!r}")
+
+
 def grade_folder(folder, seed: int, out: Path | None = None, timeout: float = TIMEOUT) -> dict:
     """Grade ``folder/<student>/*.ipynb`` (one folder per student, as nbgrader's ``submitted/``).
 
     Writes ``grades.csv`` (one row per student: a point per exercise and the total) and
-    ``feedback.csv`` (student, exercise, points, the checker's sentence) into ``out`` (default:
-    ``folder``) and returns {"exercises", "students": {student: {exercise: (points, feedback)}}}.
+    ``feedback.csv`` (student, exercise, points, the checker's sentence; a notebook that does not
+    read, or a folder with no notebook, is a row of its own) into ``out`` (default: ``folder``) and
+    returns {"exercises", "students": {student: {exercise: (points, feedback)}}, "notes"}. The
+    options and the output folder are checked before anything runs.
     """
+    check_grading_options(seed, timeout)
     folder = Path(folder)
     if not folder.is_dir():
         raise GradingError(f"{folder} is not a folder; pass the folder that holds one folder of notebooks per student")
     students = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
     if not students:
         raise GradingError(f"{folder} holds no student folders; put each student's notebooks in {folder}/<student>/")
-    grades = {}
+    out = writable_dir(out if out is not None else folder, "grade --out")
+    grades, notes = {}, {}
     for student in students:
-        marks = {}
-        for nb_path in sorted(student.glob("*.ipynb")):
-            marks.update(grade_notebook(nb_path, seed, timeout))
+        marks, notes[student.name] = {}, []
+        submitted = sorted(student.glob("*.ipynb"))
+        if not submitted:
+            notes[student.name].append(f"no notebook (*.ipynb) in {student.name}/")
+        for nb_path in submitted:
+            got = grade_notebook(nb_path, seed, timeout)
+            if UNREADABLE in got:
+                notes[student.name].append(got.pop(UNREADABLE)[1])
+            marks.update(got)
         grades[student.name] = marks
-    exercises = sorted({name for marks in grades.values() for name in marks if name != "?"})
+    exercises = sorted({name for marks in grades.values() for name in marks})
     for marks in grades.values():
         for name in exercises:
             marks.setdefault(name, (0, "not submitted"))
-    out = Path(out) if out is not None else folder
-    out.mkdir(parents=True, exist_ok=True)
     grade_rows = [[student, *(marks[n][0] for n in exercises), sum(marks[n][0] for n in exercises), len(exercises)]
                   for student, marks in grades.items()]
     feedback_rows = [[student, name, *marks[name]] for student, marks in grades.items() for name in sorted(marks)]
+    feedback_rows += [[student, "-", 0, note] for student, found in notes.items() for note in found]
     atomic_write_csv(out / "grades.csv", ["student", *exercises, "total", "out_of"], grade_rows)
     atomic_write_csv(out / "feedback.csv", ["student", "exercise", "points", "feedback"], feedback_rows)
-    return {"exercises": exercises, "students": grades, "grades": str(out / "grades.csv"),
+    return {"exercises": exercises, "students": grades, "notes": notes, "grades": str(out / "grades.csv"),
             "feedback": str(out / "feedback.csv")}
 
 
@@ -214,7 +247,9 @@ def format_table(result: dict) -> str:
     rows = [[student, *(str(marks[n][0]) for n in names), f"{sum(marks[n][0] for n in names)}/{len(names)}"]
             for student, marks in result["students"].items()]
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in [head, *rows])
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in [head, *rows]]
+    lines += [f"{student}: {note}" for student, found in result.get("notes", {}).items() for note in found]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":  # the child process of grade_notebook: one notebook, JSON on stdout

@@ -34,10 +34,11 @@ from pathlib import Path
 
 import nbformat
 
-from ..rl.config import UsageError
+from ..files import atomic_write_bytes, writable_dir
+from ..rl.config import UsageError, check_seed
 from .exercises import CHECKERS, ExerciseError
 from .grading import CHECK_CALL, exercise_cells, exercise_names, solution_source
-from .paths import NOTEBOOKS, solutions_file
+from .paths import ENV, NOTEBOOKS, solutions_file, where_from
 
 BEGIN_SOLUTION, END_SOLUTION = "### BEGIN SOLUTION", "### END SOLUTION"
 BEGIN_HIDDEN, END_HIDDEN = "### BEGIN HIDDEN TESTS", "### END HIDDEN TESTS"
@@ -95,27 +96,34 @@ def source_notebook(nb, seed: int):
 def write_course(dest, seed: int, numbers=None, force: bool = False) -> dict:
     """Write the nbgrader course folder ``dest``: ``nbgrader_config.py`` and ``source/nbNN/`` for the
     notebooks ``numbers`` (default: all twelve). Returns what was written."""
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise UsageError(f"--seed must be a whole number, got {seed!r}")
+    check_seed(seed)
     dest = Path(dest)
     if dest.exists() and not dest.is_dir():
         raise UsageError(f"{dest} is a file; give the folder that is (or will be) the nbgrader course")
     all_numbers = sorted(p.name[:2] for p in NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
+    if not all_numbers:
+        raise UsageError(f"no notebooks were found at {NOTEBOOKS} (through {where_from()}); set {ENV} to a copy of "
+                         "the repository's notebooks/ folder, or leave it unset")
     numbers = all_numbers if numbers is None else [f"{int(n):02d}" for n in numbers]
     unknown = sorted(set(numbers) - set(all_numbers))
     if unknown:
         raise UsageError(f"no notebook numbered {', '.join(unknown)}; the notebooks are {', '.join(all_numbers)}")
     for number in numbers:  # the source needs every notebook's solutions: one sentence where they are missing
         solutions_file(number)
+    config = dest / "nbgrader_config.py"
+    if config.exists() and config.read_text() != CONFIG and not force:
+        raise UsageError(f"{config} exists and is not the one this command writes (edited, or another course's); pass "
+                         "--force to write it again, or choose another folder")
+    writable_dir(dest, "nbgrader DEST")
     written = []
     for number in numbers:
         path = next(NOTEBOOKS.glob(f"{number}_*.ipynb"))
         out = dest / "source" / f"nb{number}" / path.name
         if out.exists() and not force:
             raise UsageError(f"{out} exists; pass --force to write the course source again")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        nbformat.write(source_notebook(nbformat.read(path, as_version=4), seed), out)
+        writable_dir(out.parent, "nbgrader DEST")
+        atomic_write_bytes(out, nbformat.writes(source_notebook(nbformat.read(path, as_version=4), seed)).encode())
         written.append(str(out))
-    (dest / "nbgrader_config.py").write_text(CONFIG)
+    atomic_write_bytes(config, CONFIG.encode())
     return {"course": str(dest), "assignments": [f"nb{n}" for n in numbers], "source": written,
             "next": f"cd {dest} && nbgrader generate_assignment nb01 (then autograde with POPSAN_SMOKE=1)"}

@@ -16,9 +16,9 @@ copies the notebooks out of an installed package into a folder of the student's 
 from __future__ import annotations
 
 import os
-import shutil
 from pathlib import Path
 
+from ..files import atomic_write_bytes, writable_dir
 from ..rl.config import UsageError
 
 ENV = "POPSAN_LITE_NOTEBOOKS"
@@ -63,13 +63,16 @@ def copy_notebooks(dest, force: bool = False) -> str:
                          f"the repository's notebooks/ folder, or reinstall the package")
     if dest.exists() and not dest.is_dir():
         raise UsageError(f"{dest} is a file, not a folder; name a folder to copy the notebooks into")
+    if dest.resolve() == NOTEBOOKS.resolve():
+        raise UsageError(f"{dest} is where the notebooks are copied from (through {where_from()}); choose another "
+                         "folder to copy them into")
     clash = [p.name for p in sources if (dest / p.name).exists()]
     if clash and not force:
         raise UsageError(f"{dest} already holds {clash[0]}" + (f" and {len(clash) - 1} more" if len(clash) > 1 else "")
                          + "; choose another folder, or pass --force to overwrite them (your edits would be lost)")
-    dest.mkdir(parents=True, exist_ok=True)
+    writable_dir(dest, "notebooks DEST")
     for path in sources:
-        shutil.copy2(path, dest / path.name)
+        atomic_write_bytes(dest / path.name, path.read_bytes())
     return (f"copied {len(sources) - 1} notebooks and course.md from {NOTEBOOKS} into {dest}; "
             f"open them with `jupyter lab {dest}`")
 

@@ -17,6 +17,7 @@ renders them.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -124,15 +125,25 @@ def write_solution_pages(dest: Path) -> list[str]:
     return entries
 
 
-def check_repository(url: str | None) -> str:
-    """The GitHub address the Colab buttons open notebooks from (``https://github.com/OWNER/REPO``), or ""."""
+GITHUB = re.compile(r"https://github\.com/([A-Za-z0-9](?:[A-Za-z0-9-]{0,38}))/([A-Za-z0-9._-]{1,100})/?")
+BRANCH = re.compile(r"[A-Za-z0-9._-]+(?:/[A-Za-z0-9._-]+)*")
+
+
+def check_repository(url: str | None, branch: str = "main") -> str:
+    """The GitHub address the Colab buttons open notebooks from (``https://github.com/OWNER/REPO``), or "".
+    Owner and repository may hold only the characters GitHub allows (letters, digits, ``-``; and ``.``
+    and ``_`` in the repository's name), and the branch only a git branch's, so nothing that reaches
+    the site's HTML (a quote, an ``onmouseover=``) can be markup."""
+    if not BRANCH.fullmatch(branch or "") or ".." in branch:
+        raise UsageError(f"--branch must be a git branch name (letters, digits, '.', '_', '-', '/'), got {branch!r}")
     if not url:
         return ""
-    parts = url.rstrip("/").split("/")
-    if not (url.startswith("https://github.com/") and len(parts) == 5 and all(parts[3:])):
-        raise UsageError(f"--repository must be a GitHub address https://github.com/OWNER/REPO (Colab opens notebooks "
+    match = GITHUB.fullmatch(url)
+    if not match or match.group(2) in (".", ".."):
+        raise UsageError(f"--repository must be a GitHub address https://github.com/OWNER/REPO, with only the "
+                         f"letters, digits and '-' '.' '_' GitHub allows in OWNER and REPO (Colab opens notebooks "
                          f"from GitHub), got {url!r}")
-    return url.rstrip("/")
+    return f"https://github.com/{match.group(1)}/{match.group(2)}"
 
 
 def build_site(out, smoke: bool = False, executed=None, timeout: int = 1800, instructor: bool = False,
@@ -147,7 +158,7 @@ def build_site(out, smoke: bool = False, executed=None, timeout: int = 1800, ins
         raise UsageError('the site needs Sphinx and myst-nb, which are not installed; install them with '
                          'pip install "popsan_lite[site]"') from None
     out = Path(out)
-    repository = check_repository(repository)
+    repository = check_repository(repository, branch)
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..files import atomic_path
 from ..snn.networks import PopSAN, SpikingMLP
 from ..snn.neurons import check_hard_reset
 
@@ -79,7 +80,9 @@ def export_nir(net: PopSAN, path, dt: float = DEFAULT_DT) -> Path:
     import nir
 
     path = Path(path)
-    nir.write(path, to_nir(net, dt))
+    graph = to_nir(net, dt)
+    with atomic_path(path) as tmp:  # never half a graph, nor an old one destroyed by a failed write
+        nir.write(tmp, graph)
     return path
 
 

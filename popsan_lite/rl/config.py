@@ -20,6 +20,7 @@ import math
 import re
 from dataclasses import dataclass, field
 
+from ..errors import UsageError
 from ..snn.coding import ENCODINGS
 from ..snn.networks import BACKWARDS, POPMLP_OUTPUTS
 from ..snn.ratesan import RATE_OUTPUTS
@@ -43,14 +44,6 @@ PRESETS = {
     # per environment, evaluated every 10k of its steps = every 100k environment steps (README, "Deviations").
     "ppo_reference": {"algo": "ppo", "steps": 10_000_000, "rollout_steps": 1000, "eval_every": 100_000},
 }
-
-
-class UsageError(ValueError):
-    """A mistake in what the user asked for; the command line prints it as one sentence, and so
-    does Jupyter (IPython shows ``_render_traceback_`` in place of the traceback)."""
-
-    def _render_traceback_(self) -> list[str]:
-        return [f"{type(self).__name__}: {self}"]
 
 
 def default_encoding(algo: str, env: str) -> str:

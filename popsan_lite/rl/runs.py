@@ -28,13 +28,11 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
-import fcntl
 import io
 import json
 import math
 import os
 import pickle
-import tempfile
 import time
 import zipfile
 from pathlib import Path
@@ -42,15 +40,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..files import atomic_write_bytes, atomic_write_csv, exclusive_lock, new_file, write_json
 from .artifacts import (
     BEST_POLICY,
     CHECKPOINT,
     CONFIG,
+    CONVERSION_GLOB,
     CURVE,
+    HELDOUT_GLOB,
     LOCK,
+    LOIHI_GLOB,
     METRICS,
     POLICY,
     POLICY_FILES,
+    POLICY_HASHES,
     PROGRESS,
     file_sha256,
 )
@@ -62,92 +65,6 @@ FORMAT = "popsan_lite/1"
 
 
 # -- files ----------------------------------------------------------------------------------
-def _read_umask() -> int:
-    mask = os.umask(0)  # reading the umask means setting it; put it straight back (once, at import)
-    os.umask(mask)
-    return mask
-
-
-FILE_MODE = 0o666 & ~_read_umask()  # what open() gives a new file in this process
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to a unique temporary file beside ``path``, then rename it into place. The
-    file gets the permissions an ordinary ``open`` would give (0666 less the umask), not
-    ``mkstemp``'s owner-only 0600, so run folders and reports on shared storage stay readable."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, FILE_MODE)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def writable_dir(path, what: str) -> Path:
-    """``path`` as a folder that exists and can be written (made if missing), or one sentence why not."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise UsageError(f"{what} {path} is a file, not a folder; give a folder")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create {what} {path} ({exc.strerror}); choose a folder you can write to") from None
-    if not os.access(path, os.W_OK):
-        raise UsageError(f"{what} {path} is not writable; choose a folder you can write to")
-    return path
-
-
-def writable_file(path, what: str) -> Path:
-    """``path`` as a file that can be written (its folder exists and is writable), or one sentence why not."""
-    path = Path(path)
-    if path.is_dir():
-        raise UsageError(f"{what} {path} is a folder; give a file name, e.g. {path / 'out'}")
-    if not path.parent.is_dir():
-        raise UsageError(f"{what} {path}: the folder {path.parent} does not exist; create it or choose another path")
-    if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise UsageError(f"{what} {path} cannot be written (permission denied); choose a path you can write to")
-    return path
-
-
-@contextlib.contextmanager
-def exclusive_lock(path: Path, busy):
-    """Hold an exclusive ``fcntl.flock`` on ``path`` (created, with this pid in it); if another
-    process holds it, raise ``UsageError(busy(pid))``. Closing the descriptor releases it, so a
-    killed holder never leaves a stale lock."""
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
-            raise UsageError(busy(holder)) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        yield
-    finally:
-        os.close(fd)
-
-
-def write_json(path: Path, obj) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=2) + "\n").encode())
-
-
-def atomic_write_csv(path: Path, header: list, rows) -> None:
-    """A CSV (``\\n`` line ends) written whole or not at all (``atomic_write_bytes``)."""
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(header)
-    writer.writerows(rows)
-    atomic_write_bytes(path, buf.getvalue().encode())
-
-
 def write_progress(path: Path, rows: list[list]) -> None:
     atomic_write_csv(path, PROGRESS_FIELDS, ([int(step), f"{mean:.4f}", f"{std:.4f}", int(episodes), f"{wall:.2f}"]
                                              for step, mean, std, episodes, wall in rows))
@@ -162,6 +79,33 @@ def read_metrics(path: Path) -> list[dict]:
     """The rows of a ``metrics.csv`` as dicts of floats (empty cells: NaN)."""
     with open(path) as f:
         return [{k: float(v) if v != "" else math.nan for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def run_file(path) -> str | None:
+    """What ``path`` is to the run folder it lies in (``"its checkpoint"``, ...), or None where it is not
+    one of a run folder's (or run record's) own files."""
+    path = Path(path).resolve()
+    folder = path.parent
+    if not ((folder / CONFIG).exists() or (folder / POLICY_HASHES).exists()):
+        return None
+    named = {CONFIG: "its configuration", PROGRESS: "its evaluations", METRICS: "its metrics", CURVE: "its curve",
+             CHECKPOINT: "its checkpoint", POLICY: "its final policy", BEST_POLICY: "its best policy",
+             LOCK: "its lock", POLICY_HASHES: "its policy hashes"}
+    if path.name in named:
+        return named[path.name]
+    if any(path.match(g) for g in (CONVERSION_GLOB, LOIHI_GLOB, HELDOUT_GLOB)):
+        return "a result derived from its policy"
+    return None
+
+
+def output_file(path, what: str, force: bool = False) -> Path:
+    """``files.new_file``, and never one of a run folder's own files, ``--force`` or not: writing a
+    GIF or a graph over a run's checkpoint or policy would destroy the run."""
+    role = run_file(path)
+    if role is not None:
+        raise UsageError(f"{what} {path} is {role} in the run folder {Path(path).resolve().parent}; writing there "
+                         "would destroy the run: choose another path")
+    return new_file(path, what, force)
 
 
 def save_checkpoint(path: Path, payload: dict) -> None:
@@ -208,8 +152,8 @@ def damaged_message(path: Path, exc: Exception) -> str:
               if name != path.name and (path.parent / name).exists() and zipfile.is_zipfile(path.parent / name)]
     if path.name == CHECKPOINT:
         hint = (f"training cannot resume from it, but {' and '.join(others)} in the same folder "
-                f"{'look' if len(others) > 1 else 'looks'} intact and still serve evaluate, loihi, convert and "
-                "energy") if others else \
+                f"{'look' if len(others) > 1 else 'looks'} intact and still serve{'' if len(others) > 1 else 's'} "
+                "evaluate, loihi, convert and energy") if others else \
             "no intact policy file is left in the folder; train the run again"
     elif others:
         option = {v: k for k, v in POLICY_FILES.items()}.get(others[0])

@@ -32,6 +32,20 @@ def resolve_device(name: str) -> torch.device:
     return dev
 
 
+def resumable_policy(folder: RunFolder, name: str) -> dict:
+    """A policy file beside the checkpoint a run resumes from, or one sentence for ``train`` (whose
+    user has no ``--policy`` to choose another) when it is damaged."""
+    try:
+        return load_checkpoint(folder / name)
+    except UsageError as exc:
+        if " is damaged (" not in str(exc):
+            raise
+        reason = str(exc).split(" is damaged (", 1)[1].split(");", 1)[0]
+        raise UsageError(f"{folder / name} is damaged ({reason}); --resume would go on writing beside it: move it out "
+                         f"of the folder and rerun with --resume (the run continues from {CHECKPOINT}; {POLICY} is "
+                         f"written at every evaluation, {BEST_POLICY} at the next one that beats the run's best)") from None
+
+
 def tensorboard_writer(folder: RunFolder):
     try:
         from torch.utils.tensorboard import SummaryWriter
@@ -68,7 +82,7 @@ def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = T
             folder.check_belongs(ckpt, CHECKPOINT)
             for name in (BEST_POLICY, POLICY):  # the policies it would go on writing beside must be its own
                 if (folder / name).exists():
-                    folder.check_belongs(load_checkpoint(folder / name), name)
+                    folder.check_belongs(resumable_policy(folder, name), name)
             given = dict(changes or {})
             if steps is not None:
                 given["steps"] = steps

@@ -62,12 +62,14 @@ import csv
 import io
 import json
 import math
+import os
 import shutil
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic_write_bytes, atomic_write_csv, staged, writable_dir
 from ..rl.artifacts import (
     CONFIG,
     CONVERSION_GLOB,
@@ -80,8 +82,8 @@ from ..rl.artifacts import (
     policy_hashes,
     stale_reason,
 )
-from ..rl.config import NOT_A_VARIANT, TrainConfig, UsageError, make_config
-from ..rl.runs import atomic_write_bytes, atomic_write_csv, read_progress, writable_dir
+from ..rl.config import NOT_A_VARIANT, TrainConfig, UsageError, describe_run, make_config, run_identity
+from ..rl.runs import read_progress
 
 PAPER_TABLE1 = {  # paper Table 1, "Max average rewards over 10 models" (std across models)
     "PopSAN (5, H, GPU)": {"HalfCheetah": (10729, 644), "Hopper": (3599, 68), "Walker2d": (4995, 682), "Ant": (5416, 673)},
@@ -159,17 +161,39 @@ def attach_held_out(runs: list, skipped: list | None = None) -> None:
 
 
 def find_runs(root, skipped: list | None = None) -> list[dict]:
-    """Every readable run folder under ``root`` (a folder with ``config.json`` and ``progress.csv``).
-    Folders that cannot be used are appended to ``skipped`` as (path, reason)."""
-    runs = []
-    for cfg_path in sorted(Path(root).rglob(CONFIG)):
+    """Every readable run folder under ``root`` (a folder with ``config.json`` and ``progress.csv``),
+    each run once. Folders that cannot be used are appended to ``skipped`` as (path, reason): those
+    that do not read, symbolic links (not followed: a link could count a run twice), and copies of a
+    run already found (the same ``run_identity``: configuration and seed; the furthest-trained copy
+    is kept, the first by path among equals)."""
+    skipped = [] if skipped is None else skipped
+    root, runs = Path(root), []
+    for here, dirs, _ in os.walk(root):  # os.walk does not follow links; name the ones it passes by
+        for d in sorted(dirs):
+            link = Path(here) / d
+            if link.is_symlink() and (link / CONFIG).exists():
+                skipped.append((link, f"a symbolic link (to {os.readlink(link)}), not followed: a link can count a run "
+                                      "twice; give report the folder it points to, or copy the run folder in"))
+    for cfg_path in sorted(root.rglob(CONFIG)):
         if not (cfg_path.parent / PROGRESS).exists() or RECORDS in cfg_path.relative_to(root).parts:
             continue  # not a run, or a report's record of a run counted already
         try:
             runs.append(read_run(cfg_path.parent))
         except ValueError as exc:
-            if skipped is not None:
-                skipped.append((cfg_path.parent, str(exc)))
+            skipped.append((cfg_path.parent, str(exc)))
+    by_identity: dict = defaultdict(list)
+    for r in runs:
+        by_identity[run_identity(r["cfg"])].append(r)
+    kept = []
+    for copies in by_identity.values():
+        first = max(copies, key=lambda r: int(r["rows"][-1]["step"]))  # max keeps the first of equals
+        kept.append(first)
+        for other in copies:
+            if other is not first:
+                skipped.append((other["dir"], f"the same run as {first['dir'].relative_to(root).as_posix()} "
+                                              f"({describe_run(other['cfg'])}, the same configuration): a copy, "
+                                              "counted once"))
+    runs = sorted(kept, key=lambda r: r["dir"])
     attach_held_out(runs, skipped)
     return runs
 
@@ -618,6 +642,9 @@ def across_tasks_markdown(across: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+TESTS_FILES = ("comparisons.csv", "comparisons.md", "across_tasks.md", "against_paper.csv", "against_paper.md")
+
+
 def write_report(root, out, window: int = 3, pending: list[dict] | None = None) -> dict:
     from matplotlib.figure import Figure  # object API: leaves the caller's backend alone
 
@@ -631,58 +658,61 @@ def write_report(root, out, window: int = 3, pending: list[dict] | None = None) 
         raise UsageError(f"no usable run folders (config.json + progress.csv) under {root}" + (f" ({why})" if why else ""))
     agg, deployed = aggregate(runs), deployed_results(runs, skipped)
     columns, rows = table(runs, agg, deployed)
-    atomic_write_csv(out / "table1.csv", columns, ([r[c] for c in columns] for r in rows))
-    md = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    md += ["| " + " | ".join(r[c] for c in columns) + " |" for r in rows]
-    left_out = "".join(f"\n- `{Path(p).relative_to(root).as_posix()}`: {reason}" for p, reason in skipped)
-    left_out = f"\nLeft out ({len(skipped)}):{left_out}\n" if skipped else ""
-    unfinished = still_training(runs, root, pending)
-    atomic_write_bytes(out / "table1.md", ("\n".join(md) + still_training_markdown(unfinished) + NOTE
-                                           + provenance(runs, root) + left_out).encode())
-    atomic_write_csv(  # every run folder the table is made of, and what trained it
-        out / "runs.csv", ["run", "algo", "actor", "env", "seed", "steps", "best_return", "commit", "resumed", "command"],
-        ([r["dir"].relative_to(root).as_posix(), r["cfg"].algo, r["cfg"].actor, r["cfg"].env, r["cfg"].seed,
-          int(r["rows"][-1]["step"]), f"{max(row['mean_return'] for row in r['rows']):.1f}", r["commit"],
-          "; ".join(f"from step {step} at {commit}" for step, commit in r["resumed"]), r["command"]] for r in runs))
-    atomic_write_csv(out / "seeds.csv", ["method", "env", "seed", STATISTICS["b"], STATISTICS["c"], "run"],
-                     per_seed_rows(agg, deployed, root))  # what each seed contributes to each cell
-    write_records(runs, root, out / RECORDS)
-    # the paper's claims, tested on the headline statistic (c), with Holm over all of them
-    values = seed_values(agg, deployed, "c")
-    waiting = waiting_rows(values, runs, agg, root, unfinished)
-    finished = {k: v for k, v in values.items() if k not in waiting}  # no test uses a row still training
-    tests = claim_comparisons(finished)
-    for name in ("comparisons.csv", "comparisons.md", "across_tasks.md", "against_paper.csv", "against_paper.md"):
-        (out / name).unlink(missing_ok=True)  # never leave an earlier report's tests beside this table
-    versus_paper = against_paper(finished, runs, agg)
-    for stem, found, markdown in (("comparisons", tests, lambda t: comparisons_markdown(t, unfinished)),
-                                  ("against_paper", versus_paper, lambda t: against_paper_markdown(t, unfinished))):
-        if found:
-            atomic_write_csv(out / f"{stem}.csv", list(found[0].row()), (list(t.row().values()) for t in found))
-            atomic_write_bytes(out / f"{stem}.md", markdown(found).encode())
-    across = across_tasks(finished)
-    if "iqm" in across:
-        atomic_write_bytes(out / "across_tasks.md", across_tasks_markdown(across).encode())
-    figures = []
-    for algo, env in sorted({(k[0], k[2]) for k in agg}):
-        fig = Figure(figsize=(6.5, 3.8))
-        ax = fig.subplots()
-        for (a, label, e), g in sorted(agg.items()):
-            if (a, e) != (algo, env):
-                continue
-            m, s = smooth(g["mean"], window), smooth(g["std"], window)
-            ax.plot(g["steps"], m, label=f"{label} ({len(g['seeds'])} seeds)")
-            ax.fill_between(g["steps"], m - s / 2, m + s / 2, alpha=0.2)
-        ax.set_title(f"{algo.upper()} on {env}")
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel("average return (mean ± std/2, smoothed)")
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        path = out / f"curves_{algo}_{env}.png"
-        b = io.BytesIO()
-        fig.savefig(b, format="png", dpi=100)
-        atomic_write_bytes(path, b.getvalue())
-        figures.append(str(path))
+    with staged(out, "report") as w:  # every file of the report, or none (a full disk changes nothing in out)
+        atomic_write_csv(w / "table1.csv", columns, ([r[c] for c in columns] for r in rows))
+        md = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+        md += ["| " + " | ".join(r[c] for c in columns) + " |" for r in rows]
+        left_out = "".join(f"\n- `{Path(p).relative_to(root).as_posix()}`: {reason}" for p, reason in skipped)
+        left_out = f"\nLeft out ({len(skipped)}):{left_out}\n" if skipped else ""
+        unfinished = still_training(runs, root, pending)
+        atomic_write_bytes(w / "table1.md", ("\n".join(md) + still_training_markdown(unfinished) + NOTE
+                                               + provenance(runs, root) + left_out).encode())
+        atomic_write_csv(  # every run folder the table is made of, and what trained it
+            w / "runs.csv", ["run", "algo", "actor", "env", "seed", "steps", "best_return", "commit", "resumed", "command"],
+            ([r["dir"].relative_to(root).as_posix(), r["cfg"].algo, r["cfg"].actor, r["cfg"].env, r["cfg"].seed,
+              int(r["rows"][-1]["step"]), f"{max(row['mean_return'] for row in r['rows']):.1f}", r["commit"],
+              "; ".join(f"from step {step} at {commit}" for step, commit in r["resumed"]), r["command"]] for r in runs))
+        atomic_write_csv(w / "seeds.csv", ["method", "env", "seed", STATISTICS["b"], STATISTICS["c"], "run"],
+                         per_seed_rows(agg, deployed, root))  # what each seed contributes to each cell
+        write_records(runs, root, w / RECORDS)
+        # the paper's claims, tested on the headline statistic (c), with Holm over all of them
+        values = seed_values(agg, deployed, "c")
+        waiting = waiting_rows(values, runs, agg, root, unfinished)
+        finished = {k: v for k, v in values.items() if k not in waiting}  # no test uses a row still training
+        tests = claim_comparisons(finished)
+        versus_paper = against_paper(finished, runs, agg)
+        for stem, found, markdown in (("comparisons", tests, lambda t: comparisons_markdown(t, unfinished)),
+                                      ("against_paper", versus_paper, lambda t: against_paper_markdown(t, unfinished))):
+            if found:
+                atomic_write_csv(w / f"{stem}.csv", list(found[0].row()), (list(t.row().values()) for t in found))
+                atomic_write_bytes(w / f"{stem}.md", markdown(found).encode())
+        across = across_tasks(finished)
+        if "iqm" in across:
+            atomic_write_bytes(w / "across_tasks.md", across_tasks_markdown(across).encode())
+        figures = []
+        for algo, env in sorted({(k[0], k[2]) for k in agg}):
+            fig = Figure(figsize=(6.5, 3.8))
+            ax = fig.subplots()
+            for (a, label, e), g in sorted(agg.items()):
+                if (a, e) != (algo, env):
+                    continue
+                m, s = smooth(g["mean"], window), smooth(g["std"], window)
+                ax.plot(g["steps"], m, label=f"{label} ({len(g['seeds'])} seeds)")
+                ax.fill_between(g["steps"], m - s / 2, m + s / 2, alpha=0.2)
+            ax.set_title(f"{algo.upper()} on {env}")
+            ax.set_xlabel("environment steps")
+            ax.set_ylabel("average return (mean ± std/2, smoothed)")
+            ax.legend(fontsize=7)
+            fig.tight_layout()
+            path = out / f"curves_{algo}_{env}.png"
+            b = io.BytesIO()
+            fig.savefig(b, format="png", dpi=100)
+            atomic_write_bytes(w / path.name, b.getvalue())
+            figures.append(str(path))
+        written = {p.name for p in w.iterdir()}
+    for name in TESTS_FILES:  # never leave an earlier report's tests beside this table
+        if name not in written:
+            (out / name).unlink(missing_ok=True)
     return {"runs": len(runs), "groups": len(agg), "unfinished": unfinished,
             "skipped": [{"path": str(p), "reason": reason} for p, reason in skipped],
             "comparisons": [t.sentence() for t in tests], "against_paper": [t.sentence() for t in versus_paper],

@@ -51,8 +51,10 @@ import sys
 import threading
 import time
 import tomllib
+import zipfile
 from pathlib import Path
 
+from ..files import exclusive_lock
 from ..rl.artifacts import (
     CHECKPOINT,
     PROGRESS,
@@ -64,10 +66,11 @@ from ..rl.artifacts import (
     conversion_result,
     heldout_result,
     loihi_result,
+    policy_path,
     stale_reason,
 )
 from ..rl.config import FIELDS, TrainConfig, UsageError, make_config
-from ..rl.runs import RunFolder, exclusive_lock, read_progress
+from ..rl.runs import RunFolder, read_progress
 from ..snn.neurons import RESETS
 from .report import write_report
 
@@ -231,6 +234,13 @@ def expand(spec: dict) -> list[Task]:
     """Every grid point of ``spec`` as a Task, in a stable order; checks every option by building
     its config (an unknown or unused option is refused here, before anything runs)."""
     shared, grid = dict(spec.get("shared", {})), dict(spec.get("grid", {}))
+    for table, keys in (("[shared]", shared), ("[grid]", grid)):  # blamed on their table, not on the first row
+        for k in keys:
+            if k not in FIELDS or not FIELDS[k].metadata["cli"]:
+                raise UsageError(f"{k!r} in {table} is not a train option (see python -m popsan_lite train --help)")
+    for k, v in grid.items():
+        if not isinstance(v, list):
+            raise UsageError(f"{k} in [grid] must be a list of values, e.g. {k} = [{v!r}]")
     tasks, names = [], set()
     for row in spec["row"]:
         row = dict(row)
@@ -335,13 +345,27 @@ def post_is_current(folder: Path, result_file: str, episodes: int) -> bool:
     return isinstance(result, dict) and result.get("episodes") == episodes and stale_reason(result, folder) is None
 
 
+def damage(folder: Path, task: Task) -> str | None:
+    """Why a run that has trained its budget cannot serve its post-steps (None when it can): the
+    policy file they read is missing or not an intact ``torch.save`` archive."""
+    path = policy_path(folder, "best")
+    if not path.exists():
+        return f"it has trained its {task.config().steps} steps but holds no {path.name} for its post-steps"
+    if not zipfile.is_zipfile(path):
+        return f"its {path.name} is damaged (not a torch.save archive)"
+    return None
+
+
 def state(root: Path, task: Task) -> str:
-    """done (trained and every post-step written), trained (post-steps missing), partial, or new."""
+    """done (trained and every post-step written), trained (post-steps missing), damaged (trained,
+    but no intact policy file for the post-steps: ``damage`` says why), partial, or new."""
     folder = root / task.name
     if not (folder / CHECKPOINT).exists():
         return "new"
     if steps_done(folder) < task.config().steps:
         return "partial"
+    if damage(folder, task) is not None:
+        return "damaged"
     return "done" if all(post_is_current(folder, f, eps) for f, _, eps in post_steps(task)) else "trained"
 
 
@@ -397,6 +421,12 @@ def run_task(root: str, task: Task, threads: int = 1, device: str | None = None)
     root = Path(root)
     log = root / SWEEP_LOGS / (task.name.replace("/", "__") + ".log")
     log.parent.mkdir(parents=True, exist_ok=True)
+    if state(root, task) == "damaged":  # not counted done, and no post-step is run on a policy that is not there
+        why = (f"{root / task.name}: {damage(root / task.name, task)}; train it again (move the folder away and rerun "
+               "the sweep)")
+        with open(log, "a") as f:
+            f.write(f"error: {why}\n")
+        return {"name": task.name, "ok": False, "log": str(log), "failed_command": "(none run)", "reason": why}
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
     for cmd in task_commands(root, task, threads, device):
         with open(log, "a") as f:
@@ -489,7 +519,9 @@ def dry_run(spec: dict, root: Path) -> dict:
         rows.append({"run": t.name, "state": st, "steps": cfg.steps, "cpu_hours_left": round(left / 3600, 2)})
         total_steps += cfg.steps
         seconds += left
-    counts = {s: sum(r["state"] == s for r in rows) for s in ("done", "trained", "partial", "new")}
+    counts = {s: sum(r["state"] == s for r in rows) for s in ("done", "trained", "partial", "new", "damaged")}
+    if not counts["damaged"]:
+        del counts["damaged"]
     return {"sweep": spec["sweep"]["name"], "out": str(root), "runs": len(rows), "states": counts,
             "environment_steps": total_steps, "cpu_hours_left_estimate": round(seconds / 3600, 1),
             "estimate_basis": "1-thread training speeds on a 2-core machine, calibrated on the committed 1M runs "
@@ -583,7 +615,10 @@ def format_summary(summary: dict) -> str:
     for r in summary["failed"]:
         lines.append(f"FAILED {r['name']}:")
         lines += [f"    {line}" for line in r.get("last_lines", [])]
-        lines.append(f"  rerun it alone: {r['failed_command']}")
+        if "reason" in r:
+            lines.append(f"  {r['reason']}")
+        else:
+            lines.append(f"  rerun it alone: {r['failed_command']}")
     if "report" in summary:
         lines.append(f"report: {summary['report']['table_md']}")
     return "\n".join(lines)

@@ -38,6 +38,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 GOLDEN = HERE / "progress.json"
+TREE = HERE.parents[1]  # the repository these tests belong to: the code under test, whatever is installed
 
 
 def pinned_env() -> dict:
@@ -48,6 +49,9 @@ def pinned_env() -> dict:
     env.update(ATEN_CPU_CAPABILITY="default", NPY_DISABLE_CPU_FEATURES=",".join(__cpu_dispatch__),
                MKL_CBWR="COMPATIBLE", ONEDNN_MAX_CPU_ISA="SSE41", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     env.pop("MKL_ENABLE_INSTRUCTIONS", None)
+    # the tree under test first on the child's path: run from another copy of the repository (a mutated one),
+    # the golden check compares that copy's code, not the popsan_lite installed in the environment
+    env["PYTHONPATH"] = os.pathsep.join([str(TREE), *filter(None, env.get("PYTHONPATH", "").split(os.pathsep))])
     return env
 
 
@@ -108,7 +112,8 @@ def run_case(name: str, out: Path, mutation: str | None = None) -> dict:
     train(make_config(case["algo"], case["actor"], case["env"], **opts), out, progress=False)
     with open(out / "progress.csv") as f:
         rows = [row[:4] for row in csv.reader(f)]
-    return {"progress": rows, "weights": weights_digest(out / "policy.pt")}
+    import popsan_lite
+    return {"progress": rows, "weights": weights_digest(out / "policy.pt"), "package": popsan_lite.__file__}
 
 
 def run_pinned(name: str, out: Path, mutation: str | None = None) -> dict:
