@@ -42,6 +42,7 @@ from .rl.artifacts import POLICY_FILES
 from .rl.config import FIELDS, PRESETS, TrainConfig, UsageError, flag, make_config
 from .snn.coding import ENCODINGS
 from .snn.neurons import RESETS
+from .study.conversion import NEURONS, NORMS_HELP
 from .study.sweep import BACKENDS as SWEEP_BACKENDS
 
 PROG = "python -m popsan_lite"
@@ -241,14 +242,20 @@ def _energy(p, argv):
 def _convert(p, argv):
     p.add_argument("run_dir")
     p.add_argument("--timesteps", type=int, default=5)
-    p.add_argument("--reset", choices=RESETS, default="hard")
+    p.add_argument("--reset", choices=RESETS, default="hard",
+                   help="hard: the voltage is zeroed after a spike; soft: the threshold is subtracted (default: hard)")
+    p.add_argument("--neuron", choices=tuple(NEURONS), default="lif",
+                   help="lif: PopSAN's current-based LIF (d_c 0.5, d_v 0.75, V_th 0.5); if: integrate-and-fire (d_c 0, "
+                        "d_v 1, V_th 1), whose rate is proportional to its input (default: lif)")
+    p.add_argument("--norm", default="max", help=f"the layer-wise normalisation: {NORMS_HELP} (default: max)")
     add_episodes_option(p, 10)
     add_policy_option(p)
 
     def run(args):
         from .commands import convert_run
         return convert_run(args.run_dir, at_least_one(args.timesteps, "--timesteps"), args.reset,
-                           at_least_one(args.episodes, "--episodes"), policy=args.policy)
+                           at_least_one(args.episodes, "--episodes"), policy=args.policy, neuron=args.neuron,
+                           norm=args.norm)
     return run
 
 
@@ -261,15 +268,17 @@ def _report(p, argv):
     def run(args):
         from .rl.artifacts import SWEEP_SPEC
         from .study.report import write_report
-        from .study.sweep import dry_run, load_spec
-        root, pending = Path(args.runs_dir), None  # a sweep's folder: its runs not done are named beside the table
+        from .study.sweep import dry_run, load_spec, report_margin
+        root, pending, margin = Path(args.runs_dir), None, {}  # a sweep's folder: its runs not done are named
         if (root / SWEEP_SPEC).is_file():
             try:
-                pending = [r for r in dry_run(load_spec(root / SWEEP_SPEC), root)["list"] if r["state"] != "done"]
+                spec = load_spec(root / SWEEP_SPEC)
+                pending = [r for r in dry_run(spec, root)["list"] if r["state"] != "done"]
+                margin = report_margin(spec)
             except UsageError as exc:  # a spec of an older version of the package: the runs are still reported
                 print(f"warning: {root / SWEEP_SPEC} cannot be read ({exc}); the report lists the runs it finds, "
                       "not those of the sweep that are missing", file=sys.stderr)
-        result = write_report(root, args.out, at_least_one(args.smooth, "--smooth"), pending=pending)
+        result = write_report(root, args.out, at_least_one(args.smooth, "--smooth"), pending=pending, **margin)
         for s in result["skipped"]:
             print(f"left out {s['path']}: {s['reason']}", file=sys.stderr)
         return result

@@ -206,8 +206,9 @@ def training_observations(run_dir, normalizer, limit: int = 20_000) -> torch.Ten
 
 
 def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int = 10,
-                factors=conversion.FACTORS, policy: str = "best") -> dict:
-    """Convert a ``--actor popmlp`` TD3/DDPG run, grid-search the factor, report returns (JSON-ready)."""
+                factors=conversion.FACTORS, policy: str = "best", neuron: str = "lif", norm: str = "max") -> dict:
+    """Convert a ``--actor popmlp`` TD3/DDPG run, grid-search the factor, report returns (JSON-ready).
+    ``neuron`` (lif, if) and ``norm`` (max, pP) are ``study/conversion``'s options."""
     started = time.perf_counter()
     pol = load_run(run_dir, policy)
     cfg = pol.cfg
@@ -219,22 +220,29 @@ def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int 
                          "deterministic actor is converted, and its replay buffer gives the activation maxima)")
     if reset not in ("hard", "soft"):
         raise UsageError(f"--reset must be hard or soft, got {reset!r}")
+    if neuron not in conversion.NEURONS:
+        raise UsageError(f"--neuron must be one of {', '.join(conversion.NEURONS)}, got {neuron!r}")
+    try:
+        conversion.parse_norm(norm)
+    except ValueError as exc:
+        raise UsageError(f"--norm: {exc}") from None
     actor = pol.agent.actor
-    maxima = conversion.activation_maxima(actor, training_observations(run_dir, pol.normalizer))
+    maxima = conversion.activation_maxima(actor, training_observations(run_dir, pol.normalizer), norm)
 
     def returns(net, seeds=None):  # the factor is chosen on the evaluation seeds, reported on held-out ones
         return pol.evaluate(episodes, seeds=seeds, act=pol.act_fn(net))
 
     dnn = returns(actor)
-    best, search = conversion.grid_search(actor, maxima, returns, timesteps, reset, factors)
-    held = returns(conversion.convert(actor, maxima, best, timesteps, reset), held_out_seeds(cfg.seed, episodes))
+    best, search = conversion.grid_search(actor, maxima, returns, timesteps, reset, factors, neuron)
+    held = returns(conversion.convert(actor, maxima, best, timesteps, reset, neuron), held_out_seeds(cfg.seed, episodes))
     result = {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "timesteps": timesteps, "reset": reset,
+              "neuron": neuron, "normalisation": norm,
               "episodes": episodes, **pol.describe(), "activation_maxima": [round(m, 4) for m in maxima],
               "factor": best, "mean_return": float(search[best].mean()), "std_return": float(search[best].std()),
               "held_out_mean_return": float(held.mean()), "held_out_std_return": float(held.std()),
               "dnn_mean_return": float(dnn.mean()),
               "grid": {str(g): round(float(r.mean()), 2) for g, r in search.items()}}
-    keep(Path(run_dir) / conversion_result(timesteps, reset, policy), result, started)
+    keep(Path(run_dir) / conversion_result(timesteps, reset, policy, neuron, norm), result, started)
     return result
 
 

@@ -91,6 +91,59 @@ def test_conversion_rescaling_on_a_two_layer_toy():
     assert convert(actor, lam, reset="soft").snn.options["reset"] == "soft"
 
 
+def test_percentile_normalisation_takes_the_non_zero_activations():
+    """``norm="pP"``: the P-th percentile of each layer's non-zero activations (Rueckauer et al. 2017). On the
+    toy, layer 1's activations are (2, 0.5) and (0, 1.5): the median of the non-zero ones is 1.5 (with the
+    zero it would be 1.0); layer 2's are (2.5, 1.25) and (1.5, 0.25): median 1.375; p100 is the maximum."""
+    from popsan_lite.study.conversion import parse_norm
+
+    actor = toy_actor()
+    obs = torch.tensor([[-3.0], [3.0]])
+    assert activation_maxima(actor, obs, "p50") == pytest.approx([1.5, 1.375], abs=1e-4)
+    assert activation_maxima(actor, obs, "p100") == pytest.approx(activation_maxima(actor, obs), abs=1e-6)
+    assert parse_norm("max") is None and parse_norm("p99.9") == 99.9
+    for bad in ("p0", "p101", "pnan", "99.9", "median", "p"):
+        with pytest.raises(ValueError, match="the normalisation must be max .* or pP"):
+            parse_norm(bad)
+
+
+def test_integrate_and_fire_neurons_hand_case_hard_and_subtraction():
+    """``neuron="if"``: d_c 0, d_v 1, V_th 1. A constant current 0.45 for 8 steps: reset by subtraction keeps
+    the surplus (0.45, 0.9, 1.35 fires, 0.8, 1.25 fires, 0.7, 1.15 fires, 0.6); the hard reset loses it
+    (0.45, 0.9, 1.35 fires, 0.45, 0.9, 1.35 fires, 0.45, 0.9)."""
+    from popsan_lite.snn.neurons import simulate_lif
+    from popsan_lite.study.conversion import NEURONS
+
+    current = torch.full((8, 1), 0.45, dtype=torch.float64)
+    _, v_soft, o_soft = simulate_lif(current, reset="soft", **NEURONS["if"])
+    _, v_hard, o_hard = simulate_lif(current, reset="hard", **NEURONS["if"])
+    assert o_soft.flatten().tolist() == [0, 0, 1, 0, 1, 0, 1, 0]
+    assert o_hard.flatten().tolist() == [0, 0, 1, 0, 0, 1, 0, 0]
+    assert v_soft.flatten().tolist() == pytest.approx([0.45, 0.9, 1.35, 0.8, 1.25, 0.7, 1.15, 0.6])
+    net = convert(toy_actor(), [2.0, 2.5], neuron="if", reset="soft")
+    assert {k: net.snn.options[k] for k in ("d_c", "d_v", "v_th", "reset")} == {"d_c": 0.0, "d_v": 1.0, "v_th": 1.0,
+                                                                                 "reset": "soft"}
+    with pytest.raises(ValueError, match="the neuron must be one of lif, if"):
+        convert(toy_actor(), [2.0, 2.5], neuron="izhikevich")
+
+
+def test_only_integrate_and_fire_with_subtraction_converges_to_the_dnn_as_t_grows():
+    """What the conversion study measures, on a random DNN: IF neurons with reset by subtraction fire at a
+    rate proportional to their input, so the converted actions approach the DNN's as T grows; PopSAN's
+    current-based LIF does not (its rate is not proportional to its input), at any T."""
+    torch.manual_seed(0)
+    actor = PopMLPActor(3, 2, hidden=(64, 64), in_pop=10, out_pop=10)
+    obs = torch.randn(500, 3).clamp(-3, 3)
+    lam = activation_maxima(actor, obs)
+    with torch.no_grad():
+        dnn = actor(obs)
+        gap = {(neuron, T): float((convert(actor, lam, 1.0, T, "soft", neuron)(obs) - dnn).abs().mean())
+               for neuron in ("lif", "if") for T in (5, 400)}
+    assert gap[("if", 400)] < 0.002  # about 1e-4 at T = 400, 7e-3 at T = 5
+    assert gap[("if", 400)] < gap[("if", 5)] / 10
+    assert gap[("lif", 400)] > 10 * gap[("if", 400)] and gap[("lif", 400)] >= gap[("lif", 5)]
+
+
 def test_encoder_separation_hand_case():
     enc = PopulationEncoder(1, 2).double()
     s = torch.tensor([[-3.0], [3.0], [-3.0]], dtype=torch.float64)
@@ -337,6 +390,35 @@ def test_a_full_disk_leaves_the_report_as_it_was(tmp_path, monkeypatch):
     assert after == before and not [p for p in (tmp_path / "report").iterdir() if p.name.startswith(".")]
 
 
+def test_the_chip_claim_is_a_tost_on_the_like_for_like_pair_with_the_specs_margin(tmp_path):
+    """equivalence.md: each seed's held-out chip return against the same policy's deployment-path float return
+    (loihi.json's held_out), TOST against the margin a sweep's spec writes; a task still training waits."""
+    for seed, (flt, chip) in zip((0, 10, 20), ((10000.0, 9890.0), (8000.0, 7920.0), (10000.0, 9960.0))):
+        d = write_run(tmp_path / "runs", f"popsan/hc/seed{seed}", "td3", "popsan", "HalfCheetah-v5", seed,
+                      [(10, 100.0)], steps=10)
+        (d / "loihi.json").write_text(json.dumps({**made_from(d), "episodes": 10, "options": {"quantize": True},
+                                                  "loihi": {"mean_return": chip},
+                                                  "held_out": {"float": {"mean_return": flt},
+                                                               "loihi": {"mean_return": chip}}}))
+    out = write_report(tmp_path / "runs", tmp_path / "rep", chip_margin=0.05, margin_source="pre-registered")
+    assert out["chip_equivalence"] == ["HalfCheetah-v5: " + stats_verdict(0.05)]
+    md = (tmp_path / "rep" / "equivalence.md").read_text()
+    assert "| HalfCheetah-v5 | 3 | -1.10%, -1.00%, -0.40% | -0.83% | -1.47% to -0.20% | +-5% |" in md
+    assert "HalfCheetah-v5: pre-registered" in md
+    out = write_report(tmp_path / "runs", tmp_path / "rep", chip_margin=0.01)  # the same data, a margin too narrow
+    assert out["chip_equivalence"][0].startswith("HalfCheetah-v5: equivalence not shown at 3 seeds within +-1%")
+    assert "the report's default" not in (tmp_path / "rep" / "equivalence.md").read_text()
+    write_run(tmp_path / "runs", "popsan/hc/seed30", "td3", "popsan", "HalfCheetah-v5", 30, [(10, 100.0)], steps=20)
+    out = write_report(tmp_path / "runs", tmp_path / "rep", chip_margin=0.05)  # seed 30 still trains: no test yet
+    assert out["chip_equivalence"] == [] and not (tmp_path / "rep" / "equivalence.md").exists()
+
+
+def stats_verdict(margin):
+    from popsan_lite.study import stats
+    flt = np.array([10000.0, 8000.0, 10000.0])
+    return stats.tost_relative(flt * (1 + np.array([-0.011, -0.010, -0.004])), flt, margin).verdict()
+
+
 def test_column_c_is_each_seeds_best_policy_on_held_out_episodes(tmp_path):
     """Training rows read heldout.json, Loihi rows their held-out chip return, DNN-SNN rows the
     conversion's held-out return; a stale heldout.json is left out and named."""
@@ -559,3 +641,20 @@ def test_rows_trained_to_the_papers_budget_are_tested_against_its_numbers(tmp_pa
         (tmp_path / d / "loihi.json").unlink()
     assert write_report(tmp_path, tmp_path / "rep")["against_paper"] == []
     assert not (tmp_path / "rep" / "against_paper.md").exists()  # never an earlier report's tests beside this table
+
+
+@pytest.mark.parametrize("column", ["table1_halfcheetah_1m", "table1_reduced"])
+def test_each_committed_table_regenerates_from_its_committed_records(column, tmp_path):
+    """The one command each results README gives, `report <column>/run_records --out OUT`, writes its tables, tests
+    and records again byte for byte (across_tasks.md needs the stats extra; the curves are pictures, not checked)."""
+    from popsan_lite.course.paths import RESULTS
+
+    committed = RESULTS / column
+    command = f"python -m popsan_lite report notebooks/results/{column}/run_records --out"
+    assert command in (committed / "README.md").read_text()
+    write_report(committed / "run_records", tmp_path / "out")
+    made = [p for p in (tmp_path / "out").rglob("*") if p.is_file() and p.suffix != ".png"]
+    assert {"table1.csv", "table1.md", "seeds.csv", "comparisons.csv", "equivalence.md"} <= {p.name for p in made}
+    for path in made:
+        rel = path.relative_to(tmp_path / "out")
+        assert path.read_bytes() == (committed / rel).read_bytes(), rel

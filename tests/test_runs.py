@@ -318,7 +318,7 @@ def test_rollout_gif_of_a_mujoco_policy_and_its_loihi_twin(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["loihi"] is True
 
 
-def test_loihi_and_convert_deploy_the_best_policy_by_default(tmp_path, monkeypatch):
+def test_loihi_and_convert_deploy_the_best_policy_by_default(tmp_path, monkeypatch, capsys):
     from popsan_lite.commands import convert_run, loihi_report
     from popsan_lite.rl import runs
     for actor in ("popsan", "popmlp"):
@@ -331,6 +331,15 @@ def test_loihi_and_convert_deploy_the_best_policy_by_default(tmp_path, monkeypat
     assert loihi_report(tmp_path / "popsan", episodes=1, policy="final")["policy_step"] == 900
     conv = convert_run(tmp_path / "popmlp", episodes=1, factors=(1.0,))
     assert (conv["policy"], conv["policy_step"]) == ("best", 600)
+    conv = convert_run(tmp_path / "popmlp", episodes=1, factors=(1.0,), neuron="if", norm="p99.9", reset="soft")
+    assert (conv["neuron"], conv["normalisation"]) == ("if", "p99.9")
+    assert (tmp_path / "popmlp" / "conversion_T5_soft_if_p99.9.json").exists()  # beside the default's, not over it
+    from popsan_lite.study.report import deployed_results, find_runs
+    labels = {label for _, label, _ in deployed_results(find_runs(tmp_path))}
+    assert sorted(label for label in labels if label.startswith("DNN-SNN")) == [
+        "DNN-SNN (5, H, GPU; hidden=(32, 32))", "DNN-SNN (5, S, GPU; IF neurons, p99.9 normalisation, hidden=(32, 32))"]
+    for bad, message in ((["--norm", "p0"], "--norm: the normalisation must be"), (["--neuron", "izh"], "invalid choice")):
+        assert main(["convert", str(tmp_path / "popmlp"), *bad]) == 2 and message in capsys.readouterr().err
     for kept in ("popsan/loihi.json", "popmlp/conversion_T5_hard.json"):  # each post-step says what made it
         made = json.loads((tmp_path / kept).read_text())["provenance"]
         assert made["commit"] == json.loads((tmp_path / kept.split("/")[0] / "config.json").read_text())["commit"]

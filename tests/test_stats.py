@@ -141,3 +141,25 @@ def test_welch_against_a_published_summary_is_welch_on_the_raw_values():
     exact = welch_against_summary([5.0, 5.0], 3.0, 0.0, 10)  # no spread anywhere: the difference is exact
     assert (exact.difference, exact.ci_low, exact.ci_high, exact.t, exact.p) == (2.0, 2.0, 2.0, math.inf, 0.0)
     assert welch_against_summary([3.0, 3.0], 3.0, 0.0, 10).p == 1.0
+
+
+def test_tost_by_hand():
+    """TOST on the relative differences r = (chip - float) / float of three seeds: r = (-1.1%, -1.0%, -0.4%),
+    mean -0.8333%, sd 0.37859%, se 0.21858%; t(0.95, 2) = 2.919986, so the 90% interval is -1.4716% to
+    -0.1951%; t against -5%: (0.05 - 0.008333) / 0.0021858 = 19.062, against +5%: -26.687; p is the larger one-sided
+    p (the lower side's) and equivalence within 5% holds; within 1% it does not (the interval crosses -1%)."""
+    flt = np.array([10000.0, 8000.0, 10000.0])
+    chip = flt * (1 + np.array([-0.011, -0.010, -0.004]))
+    e = stats.tost_relative(chip, flt, 0.05, name_a="chip", name_b="float")
+    assert e.relative == pytest.approx([-0.011, -0.010, -0.004])
+    assert e.mean == pytest.approx(-0.0083333, abs=1e-7) and e.df == 2
+    assert (e.ci_low, e.ci_high) == (pytest.approx(-0.014716, abs=1e-6), pytest.approx(-0.0019507, abs=1e-6))
+    assert (e.t_lower, e.t_upper) == (pytest.approx(19.062, abs=1e-3), pytest.approx(-26.687, abs=1e-3))
+    assert e.p == pytest.approx(st.t.sf(19.062, 2), rel=1e-3) and e.p < 0.05
+    assert e.verdict().startswith("equivalent within +-5% (TOST p = ")
+    narrow = stats.tost_relative(chip, flt, 0.01)
+    assert narrow.p > 0.05 and narrow.verdict().startswith("equivalence not shown at 3 seeds within +-1%")
+    with pytest.raises(ValueError, match="positive returns"):
+        stats.tost_relative([1.0, 2.0], [1.0, -2.0], 0.05)
+    with pytest.raises(ValueError, match="margin is a fraction"):
+        stats.tost_relative([1.0, 2.0], [1.0, 2.0], 5)

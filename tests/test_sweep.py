@@ -41,7 +41,7 @@ def test_specs_expand_to_deterministic_folders():
     assert sorted(t.name for t in tasks) == SMOKE_RUNS
     assert [t.name for t in tasks] == [t.name for t in sweep.expand(sweep.load_spec("smoke"))]
     dnn = [t for t in tasks if t.row == "TD3 DNN-SNN"][0]
-    assert dnn.convert == [(5, "hard", 1)] and dnn.options["actor"] == "popmlp" and dnn.loihi is None
+    assert dnn.convert == [sweep.Conversion(5, "hard", 1)] and dnn.options["actor"] == "popmlp" and dnn.loihi is None
     table = sweep.expand(sweep.load_spec("table1_td3"))
     assert len(table) == 4 * 10 * (1 + 1 + 3 + 1)  # tasks x seeds x (PopSAN, deep, RateSAN T=5/15/25, DNN)
     assert "td3-ratesan/hopper-v5/timesteps=15/seed30" in {t.name for t in table}

@@ -37,8 +37,11 @@ def result_name(stem: str, policy: str = "best") -> str:
     return f"{stem}.json" if policy == "best" else f"{stem}_{policy}.json"
 
 
-def conversion_result(timesteps: int, reset: str, policy: str = "best") -> str:
-    return result_name(f"conversion_T{timesteps}_{reset}", policy)
+def conversion_result(timesteps: int, reset: str, policy: str = "best", neuron: str = "lif", norm: str = "max") -> str:
+    """``conversion_T5_hard.json`` at the default neuron and normalisation; other choices are named in the file's
+    name (``conversion_T5_soft_if_p99.9.json``)."""
+    extra = ("" if neuron == "lif" else f"_{neuron}") + ("" if norm == "max" else f"_{norm}")
+    return result_name(f"conversion_T{timesteps}_{reset}{extra}", policy)
 
 
 def loihi_result(policy: str = "best") -> str:

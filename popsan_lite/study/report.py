@@ -79,6 +79,7 @@ from ..rl.artifacts import (
     PROGRESS,
     RECORDS,
     heldout_result,
+    loihi_result,
     policy_hashes,
     stale_reason,
 )
@@ -273,16 +274,21 @@ def deployed_results(runs, skipped: list | None = None) -> dict:
                     skipped.append((path, str(exc)))
                 continue
             final = res.get("policy", "best") == "final"
+            choices = []  # a conversion's neuron and normalisation, where they are not the defaults
             if path.name.startswith("conversion"):
                 core = f"{res['timesteps']}, {res['reset'][0].upper()}, GPU"
                 name, value, held = "DNN-SNN", res["mean_return"], res.get("held_out_mean_return")
+                if res.get("neuron", "lif") != "lif":
+                    choices.append(f"{res['neuron'].upper()} neurons")
+                if res.get("normalisation", "max") != "max":
+                    choices.append(f"{res['normalisation']} normalisation")
             else:
                 if res.get("options", {}) and not all(res["options"].values()):
                     continue  # a partial chip model (some effect switched off) is not Table 1's row
                 core = f"{res.get('timesteps', cfg.timesteps)}, {res.get('reset', 'hard')[0].upper()}, Loihi"
                 name, value = "PopSAN", res["loihi"]["mean_return"]
                 held = res.get("held_out", {}).get("loihi", {}).get("mean_return")
-            tags = extras + (["final policy"] if final else [])
+            tags = choices + extras + (["final policy"] if final else [])
             label = f"{name} ({core}{'; ' + ', '.join(tags) if tags else ''})"
             out[(cfg.algo, label, cfg.env)].append((cfg.seed, value, r["dir"], held))
     return out
@@ -642,10 +648,69 @@ def across_tasks_markdown(across: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-TESTS_FILES = ("comparisons.csv", "comparisons.md", "across_tasks.md", "against_paper.csv", "against_paper.md")
+TESTS_FILES = ("comparisons.csv", "comparisons.md", "across_tasks.md", "against_paper.csv", "against_paper.md",
+               "equivalence.csv", "equivalence.md")
+CHIP_MARGIN = 0.05  # the chip-equivalence margin when a sweep's spec writes none ([report] chip_equivalence_margin)
 
 
-def write_report(root, out, window: int = 3, pending: list[dict] | None = None) -> dict:
+def chip_pairs(runs) -> dict:
+    """(algo, env) -> [(seed, deployment-path float, chip, run folder)]: each PopSAN run's best policy on the
+    held-out episodes, through the float network and the full simulated chip with the same (deployed) encoder,
+    from its ``loihi.json``: the like-for-like pair of the chip claim."""
+    out = defaultdict(list)
+    for r in runs:
+        path = r["dir"] / loihi_result()
+        if not path.exists():
+            continue
+        try:
+            res = read_result(path)
+        except ValueError:
+            continue  # deployed_results names it in the report's "left out"
+        held = res.get("held_out", {})
+        if "float" in held and "loihi" in held and all(res.get("options", {}).values()):
+            out[(r["cfg"].algo, r["cfg"].env)].append((r["cfg"].seed, held["float"]["mean_return"],
+                                                      held["loihi"]["mean_return"], r["dir"]))
+    return out
+
+
+def chip_equivalence(pairs: dict, margin: float, source: str, waiting_envs=()) -> list:
+    """The chip claim as a TOST per task (``stats.tost_relative``, chip against the deployment-path float), on
+    tasks whose PopSAN runs have all finished and whose float returns are positive."""
+    from . import stats
+
+    tests = []
+    for (algo, env), per_seed in sorted(pairs.items()):
+        if env in waiting_envs or len(per_seed) < 2 or min(f for _, f, _, _ in per_seed) <= 0:
+            continue
+        per_seed = sorted(per_seed)
+        tests.append(stats.tost_relative([c for _, _, c, _ in per_seed], [f for _, f, _, _ in per_seed], margin,
+                                         "PopSAN on Loihi equivalent to its float network", env,
+                                         f"{algo.upper()} PopSAN (5, H, Loihi)", f"{algo.upper()} PopSAN, float, same encoder",
+                                         margin_source=source))
+    return tests
+
+
+def equivalence_markdown(tests: list, pairs: dict) -> str:
+    lines = ["# The chip claim as an equivalence test", "",
+             "Each PopSAN run's best policy on its 10 held-out episodes, through the float network and through the "
+             "full simulated chip, both with the deployed (deterministic) encoder: one policy measured twice on the "
+             "same episodes. Two one-sided t tests (TOST) of the mean per-seed relative difference (chip - float) / "
+             "float against the margin, df = seeds - 1; equivalent when the 90% interval lies inside the margin.", "",
+             "| task | seeds | per seed (chip - float) / float | mean | 90% interval | margin | TOST p | verdict |",
+             "|---|---|---|---|---|---|---|---|"]
+    for t in tests:
+        per = ", ".join(f"{r:+.2%}" for r in t.relative)
+        lines.append(f"| {t.env} | {t.n} | {per} | {t.mean:+.2%} | {t.ci_low:+.2%} to {t.ci_high:+.2%} | "
+                     f"+-{t.margin:.0%} | {t.p:.3g} | {t.verdict().split(' (')[0]} |")
+    lines += ["", "The margin: " + "; ".join(sorted({f"{t.env}: {t.margin_source}" for t in tests})) + "."]
+    return "\n".join(lines) + "\n"
+
+
+
+
+
+def write_report(root, out, window: int = 3, pending: list[dict] | None = None, chip_margin: float | None = None,
+                 margin_source: str = "") -> dict:
     from matplotlib.figure import Figure  # object API: leaves the caller's backend alone
 
     root, out = Path(root), writable_dir(out, "report --out")
@@ -689,6 +754,15 @@ def write_report(root, out, window: int = 3, pending: list[dict] | None = None) 
         across = across_tasks(finished)
         if "iqm" in across:
             atomic_write_bytes(w / "across_tasks.md", across_tasks_markdown(across).encode())
+        pairs = chip_pairs(runs)
+        waiting_envs = {env for (method, env) in waiting if "Loihi" in method or method.endswith(" PopSAN")}
+        equivalence = chip_equivalence(pairs, CHIP_MARGIN if chip_margin is None else chip_margin,
+                                       margin_source or ("the report's default, 5%, not written in a sweep spec" if
+                                                         chip_margin is None else "given to the report"), waiting_envs)
+        if equivalence:
+            atomic_write_csv(w / "equivalence.csv", [k for k in equivalence[0].row() if k != "relative"],
+                             ([v for k, v in t.row().items() if k != "relative"] for t in equivalence))
+            atomic_write_bytes(w / "equivalence.md", equivalence_markdown(equivalence, pairs).encode())
         figures = []
         for algo, env in sorted({(k[0], k[2]) for k in agg}):
             fig = Figure(figsize=(6.5, 3.8))
@@ -716,6 +790,7 @@ def write_report(root, out, window: int = 3, pending: list[dict] | None = None) 
     return {"runs": len(runs), "groups": len(agg), "unfinished": unfinished,
             "skipped": [{"path": str(p), "reason": reason} for p, reason in skipped],
             "comparisons": [t.sentence() for t in tests], "against_paper": [t.sentence() for t in versus_paper],
+            "chip_equivalence": [f"{t.env}: {t.verdict()}" for t in equivalence],
             "across_tasks": across.get("missing") or (str(out / "across_tasks.md") if "iqm" in across else
                                                       "fewer than 2 tasks with the paper's score and 2 common seeds"),
             "table_csv": str(out / "table1.csv"), "seeds_csv": str(out / "seeds.csv"),

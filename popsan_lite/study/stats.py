@@ -131,6 +131,67 @@ def paired(a, b, claim: str = "", env: str = "", name_a: str = "a", name_b: str 
                       seeds_for_80_percent_power=need, test="paired")
 
 
+@dataclass
+class Equivalence:
+    """Two one-sided tests (TOST; Schuirmann 1987) that the mean per-seed relative difference
+    r_i = (a_i - b_i) / b_i lies inside (-margin, +margin): equivalence at ``alpha`` when both one-sided
+    p values are below it, i.e. when the (1 - 2 alpha) interval of the mean lies inside the margin."""
+
+    claim: str
+    env: str
+    a: str
+    b: str
+    n: int
+    relative: list  # r_i per seed
+    mean: float
+    ci_low: float  # the (1 - 2 alpha) interval of the mean relative difference (90% at alpha = 0.05)
+    ci_high: float
+    margin: float
+    t_lower: float  # (mean + margin) / se: against H0 mean <= -margin
+    t_upper: float  # (mean - margin) / se: against H0 mean >= +margin
+    df: float
+    p: float  # max of the two one-sided p values
+    alpha: float = 0.05
+    margin_source: str = ""  # where the margin was written, and when
+
+    def verdict(self) -> str:
+        inside = f"the {1 - 2 * self.alpha:.0%} interval {self.ci_low:+.2%} to {self.ci_high:+.2%}"
+        if self.p < self.alpha:
+            return f"equivalent within +-{self.margin:.0%} (TOST p = {self.p:.3g}, df = {self.df:.0f}; {inside})"
+        return (f"equivalence not shown at {self.n} seeds within +-{self.margin:.0%} (TOST p = {self.p:.3g}, "
+                f"df = {self.df:.0f}; {inside})")
+
+    def row(self) -> dict:
+        return {**asdict(self), "verdict": self.verdict()}
+
+
+def tost_relative(a, b, margin: float, claim: str = "", env: str = "", name_a: str = "a", name_b: str = "b",
+                  alpha: float = 0.05, margin_source: str = "") -> Equivalence:
+    """TOST of ``a`` against ``b`` (per seed, measured on the same seeds and episodes) on the relative
+    difference (a - b) / b, against +-``margin`` (a fraction of ``b``), with n - 1 degrees of freedom."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if len(a) != len(b) or len(a) < 2:
+        raise ValueError(f"an equivalence test needs the same seeds, at least 2, for both; got {len(a)} and {len(b)}")
+    if not np.all(b > 0):
+        raise ValueError("a relative difference needs positive returns of the reference on every seed")
+    if not 0 < margin < 1:
+        raise ValueError(f"the equivalence margin is a fraction of the reference in (0, 1), got {margin}")
+    r = (a - b) / b
+    n, mean, df = len(r), float(r.mean()), float(len(r) - 1)
+    se = float(r.std(ddof=1)) / math.sqrt(n)
+    if se == 0:  # no spread: the mean is exact
+        t_lo = t_hi = math.nan
+        p = 0.0 if abs(mean) < margin else 1.0
+        low = high = mean
+    else:
+        t_lo, t_hi = (mean + margin) / se, (mean - margin) / se
+        p = float(max(stats.t.sf(t_lo, df), stats.t.cdf(t_hi, df)))
+        half = float(stats.t.ppf(1 - alpha, df)) * se
+        low, high = mean - half, mean + half
+    return Equivalence(claim, env, name_a, name_b, n, [round(float(x), 6) for x in r], mean, low, high, margin,
+                       t_lo, t_hi, df, p, alpha, margin_source)
+
+
 def paired_power(diff: float, sd: float, n: int, alpha: float = 0.05) -> float:
     """Power of the two-sided paired t test with n pairs, for a true mean difference ``diff`` whose
     per-pair spread is ``sd``."""

@@ -72,6 +72,7 @@ from ..rl.artifacts import (
 from ..rl.config import FIELDS, TrainConfig, UsageError, make_config
 from ..rl.runs import RunFolder, read_progress
 from ..snn.neurons import RESETS
+from .conversion import NEURONS, parse_norm
 from .report import write_report
 
 SPECS = Path(__file__).resolve().parent / "specs"
@@ -100,7 +101,8 @@ POST_SECONDS_PER_EPISODE = {"convert": 13 * 1000 / 2500, "loihi": 2 * (1000 / 25
 
 BACKENDS = ("local", "ray", "slurm")
 # The post-steps a row may ask for, their options, and which runs they apply to.
-POST_OPTIONS = {"convert": {"timesteps", "reset", "episodes"}, "loihi": {"episodes"}, "heldout": {"episodes"}}
+POST_OPTIONS = {"convert": {"timesteps", "reset", "neuron", "norm", "episodes"}, "loihi": {"episodes"},
+                "heldout": {"episodes"}}
 
 
 @dataclasses.dataclass
@@ -134,6 +136,24 @@ class SweepOptions:
             raise UsageError(f"--gpus-per-run must be >= 0, got {self.gpus_per_run}")
 
 
+@dataclasses.dataclass(frozen=True)
+class Conversion:
+    """One ``convert`` post-step of a run: its options (``study/conversion.py``)."""
+
+    timesteps: int
+    reset: str
+    episodes: int
+    neuron: str = "lif"
+    norm: str = "max"
+
+    def result_file(self) -> str:
+        return conversion_result(self.timesteps, self.reset, neuron=self.neuron, norm=self.norm)
+
+    def args(self) -> list[str]:
+        return ["convert", "--timesteps", str(self.timesteps), "--reset", self.reset, "--neuron", self.neuron,
+                "--norm", self.norm, "--episodes", str(self.episodes)]
+
+
 @dataclasses.dataclass
 class Task:
     """One grid point: a run folder, its train options and its post-steps."""
@@ -141,7 +161,7 @@ class Task:
     name: str  # the folder, relative to the sweep folder
     row: str
     options: dict
-    convert: list  # [(timesteps, reset, episodes)]
+    convert: list  # [Conversion(timesteps, reset, episodes, neuron, norm)]
     loihi: int | None  # episodes, or None
     heldout: int | None = None  # episodes of `evaluate --held-out` (Table 1's column (c)), or None
 
@@ -203,6 +223,15 @@ def load_spec(name_or_path) -> dict:
 
 REPORT_OPTIONS = {"smooth": "a whole number of evaluations of at least 1, e.g. smooth = 3",
                   "chip_equivalence_margin": "a fraction of the float return in (0, 1), e.g. 0.05"}
+
+
+def report_margin(spec: dict) -> dict:
+    """``write_report``'s chip-equivalence margin and where it was written, from a spec's ``[report]``."""
+    margin = spec.get("report", {}).get("chip_equivalence_margin")
+    if margin is None:
+        return {}
+    return {"chip_margin": float(margin),
+            "margin_source": f"[report] chip_equivalence_margin of the sweep's spec ({spec['sweep']['name']})"}
 
 
 def check_report_options(table, path) -> None:
@@ -274,11 +303,9 @@ def expand(spec: dict) -> list[Task]:
             if name in names:
                 raise UsageError(f"two grid points map to the run folder {name}; give the rows different names")
             names.add(name)
-            converts = []
-            if conv:
-                for T in conv.get("timesteps", [5]):
-                    for reset in conv.get("reset", ["hard"]):
-                        converts.append((int(T), reset, int(conv.get("episodes", 10))))
+            converts = [Conversion(int(T), reset, int(conv.get("episodes", 10)), neuron, norm)
+                        for T in conv.get("timesteps", [5]) for reset in conv.get("reset", ["hard"])
+                        for neuron in conv.get("neuron", ["lif"]) for norm in conv.get("norm", ["max"])] if conv else []
             task = Task(name, row_name, options, converts, int(loihi.get("episodes", 10)) if loihi else None,
                         int(heldout.get("episodes", 10)) if heldout else None)
             cfg = task.config()  # validates every option now, with its one-sentence error
@@ -316,6 +343,17 @@ def check_post_steps(row_name: str, conv, loihi, heldout=None) -> None:
             if not isinstance(resets, list) or not resets or not all(r in RESETS for r in resets):
                 raise UsageError(f"convert.reset in row {row_name!r} must be a list of {' / '.join(RESETS)}, "
                                  f"got {resets!r}")
+            neurons, norms = table.get("neuron", ["lif"]), table.get("norm", ["max"])
+            if not isinstance(neurons, list) or not neurons or not all(n in NEURONS for n in neurons):
+                raise UsageError(f"convert.neuron in row {row_name!r} must be a list of {' / '.join(NEURONS)}, "
+                                 f"got {neurons!r}")
+            if not isinstance(norms, list) or not norms:
+                raise UsageError(f"convert.norm in row {row_name!r} must be a list, e.g. [\"max\", \"p99.9\"]")
+            for norm in norms:
+                try:
+                    parse_norm(norm if isinstance(norm, str) else repr(norm))
+                except ValueError as exc:
+                    raise UsageError(f"convert.norm in row {row_name!r}: {exc}") from None
 
 
 # -- state and cost --------------------------------------------------------------------------------
@@ -329,8 +367,7 @@ def steps_done(folder: Path) -> int:
 
 def post_steps(task: Task) -> list[tuple[str, list[str], int]]:
     """(result file, command after ``python -m popsan_lite``, episodes) of every post-step."""
-    out = [(conversion_result(T, reset), ["convert", "--timesteps", str(T), "--reset", reset, "--episodes", str(eps)], eps)
-           for T, reset, eps in task.convert]
+    out = [(c.result_file(), c.args(), c.episodes) for c in task.convert]
     out += [(loihi_result(), ["loihi", "--episodes", str(task.loihi)], task.loihi)] if task.loihi else []
     return out + ([(heldout_result(), ["evaluate", "--held-out", "--episodes", str(task.heldout)], task.heldout)]
                   if task.heldout else [])
@@ -381,7 +418,7 @@ def estimate_seconds(task: Task) -> float:
         rate /= PROBABILISTIC_SLOWDOWN
     if cfg.algo == "sac":
         rate /= SAC_SLOWDOWN
-    post = sum(POST_SECONDS_PER_EPISODE["convert"] * eps for _, _, eps in task.convert)
+    post = sum(POST_SECONDS_PER_EPISODE["convert"] * c.episodes for c in task.convert)
     post += POST_SECONDS_PER_EPISODE["loihi"] * task.loihi if task.loihi else 0.0
     post += POST_SECONDS_PER_EPISODE["heldout"] * task.heldout if task.heldout else 0.0
     return cfg.steps / rate + post
@@ -605,7 +642,8 @@ def _sweep(spec: dict, root: Path, tasks: list, opts: SweepOptions) -> dict:
     summary = {"sweep": spec["sweep"]["name"], "out": str(root), "backend": backend, "runs": len(tasks),
                "ran_now": len(todo), "failed": failed, "wall_seconds": round(time.perf_counter() - started, 1)}
     if opts.report and not failed:
-        summary["report"] = write_report(root, root / SWEEP_REPORT, spec.get("report", {}).get("smooth", 3))
+        summary["report"] = write_report(root, root / SWEEP_REPORT, spec.get("report", {}).get("smooth", 3),
+                                         **report_margin(spec))
     return summary
 
 
