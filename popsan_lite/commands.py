@@ -18,12 +18,12 @@ import torch
 
 from .files import write_json
 from .neuromorphic import backends, energy, loihi, nir
-from .rl.artifacts import CHECKPOINT, conversion_result, heldout_result, loihi_result
+from .rl.artifacts import CHECKPOINT, CONVERSION_OBS, conversion_result, heldout_result, loihi_result
 from .rl.config import UsageError
 from .rl.evaluation import evaluation_seeds, held_out_seeds
 from .rl.policy import load_run
 from .rl.provenance import provenance
-from .rl.runs import load_checkpoint, output_file
+from .rl.runs import load_checkpoint, output_file, save_checkpoint
 from .snn.networks import MLPActor
 from .study import bench, conversion
 
@@ -197,12 +197,22 @@ def backend_comparison(name: str, net, seed: int, spikes: np.ndarray, inferences
 
 
 def training_observations(run_dir, normalizer, limit: int = 20_000) -> torch.Tensor:
-    """Normalised training observations: the replay buffer of an off-policy run's checkpoint."""
-    ckpt = load_checkpoint(Path(run_dir) / CHECKPOINT)
+    """Normalised training observations: the last ``limit`` of an off-policy run's replay buffer (from its
+    checkpoint, and kept beside it as ``conversion_observations.pt``), or, in a run record, which keeps no
+    checkpoint, the ones kept."""
+    run_dir = Path(run_dir)
+    if not (run_dir / CHECKPOINT).exists() and (run_dir / CONVERSION_OBS).exists():
+        return normalizer(load_checkpoint(run_dir / CONVERSION_OBS)["obs"])
+    ckpt = load_checkpoint(run_dir / CHECKPOINT)
     replay = ckpt.get("replay") or {}
     if "obs" not in replay or replay["obs"].numel() == 0:
         raise UsageError(f"{run_dir} has no replay buffer in its checkpoint to record activation maxima from")
-    return normalizer(replay["obs"][-limit:])
+    raw = replay["obs"][-limit:].clone()
+    try:  # for a record of this run: the observations, without the checkpoint's replay buffer
+        save_checkpoint(run_dir / CONVERSION_OBS, {"obs": raw, "step": int(ckpt["step"])})
+    except OSError as exc:
+        print(f"warning: {run_dir / CONVERSION_OBS} could not be written ({exc.strerror})", file=sys.stderr)
+    return normalizer(raw)
 
 
 def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int = 10,

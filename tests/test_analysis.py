@@ -447,9 +447,10 @@ def test_column_c_is_each_seeds_best_policy_on_held_out_episodes(tmp_path):
 
 
 def test_the_report_keeps_a_record_of_its_runs_that_recomputes_the_table(tmp_path):
-    """run_records/ holds each run's config, evaluations and current derived results, never a
-    policy file; the table recomputed from it equals table1.csv, columns (a), (b) and (c) alike;
-    a record is never counted as a run; a tampered hash makes the recorded result stale."""
+    """run_records/ holds each run's config, evaluations, current derived results and its (small) policy files,
+    never a checkpoint; the table recomputed from it equals table1.csv, columns (a), (b) and (c) alike;
+    a record is never counted as a run; a changed policy (or, in a record without policies, a tampered hash)
+    makes the recorded result stale."""
     a = write_run(tmp_path, "td3-popsan/hopper/seed0", "td3", "popsan", "Hopper-v5", 0, [(10, 100.0), (20, 900.0)])
     b = write_run(tmp_path, "td3-popsan/hopper/seed10", "td3", "popsan", "Hopper-v5", 10, [(10, 300.0), (20, 200.0)])
     m = write_run(tmp_path, "td3-popmlp/hopper/seed0", "td3", "popmlp", "Hopper-v5", 0, [(10, 50.0)])
@@ -465,13 +466,18 @@ def test_the_report_keeps_a_record_of_its_runs_that_recomputes_the_table(tmp_pat
     write_report(tmp_path, tmp_path / "report")
     record = tmp_path / "report" / "run_records"
     files = sorted(p.relative_to(record).as_posix() for p in record.rglob("*") if p.is_file())
-    assert files == ["td3-popmlp/hopper/seed0/config.json", "td3-popmlp/hopper/seed0/conversion_T5_hard.json",
-                     "td3-popmlp/hopper/seed0/policies.json", "td3-popmlp/hopper/seed0/progress.csv",
-                     "td3-popsan/hopper/seed0/config.json", "td3-popsan/hopper/seed0/heldout.json",
-                     "td3-popsan/hopper/seed0/loihi.json", "td3-popsan/hopper/seed0/policies.json",
+    policies = lambda run: [f"{run}/best_policy.pt", f"{run}/policy.pt"]
+    assert files == ["td3-popmlp/hopper/seed0/best_policy.pt", "td3-popmlp/hopper/seed0/config.json",
+                     "td3-popmlp/hopper/seed0/conversion_T5_hard.json", "td3-popmlp/hopper/seed0/policies.json",
+                     "td3-popmlp/hopper/seed0/policy.pt", "td3-popmlp/hopper/seed0/progress.csv",
+                     "td3-popsan/hopper/seed0/best_policy.pt", "td3-popsan/hopper/seed0/config.json",
+                     "td3-popsan/hopper/seed0/heldout.json", "td3-popsan/hopper/seed0/loihi.json",
+                     "td3-popsan/hopper/seed0/policies.json", "td3-popsan/hopper/seed0/policy.pt",
                      "td3-popsan/hopper/seed0/progress.csv",
-                     "td3-popsan/hopper/seed10/config.json", "td3-popsan/hopper/seed10/policies.json",
+                     "td3-popsan/hopper/seed10/best_policy.pt", "td3-popsan/hopper/seed10/config.json",
+                     "td3-popsan/hopper/seed10/policies.json", "td3-popsan/hopper/seed10/policy.pt",
                      "td3-popsan/hopper/seed10/progress.csv"]
+    assert all((record / f).read_bytes() == (tmp_path / f).read_bytes() for f in policies("td3-popsan/hopper/seed0"))
     assert json.loads((record / "td3-popsan/hopper/seed0/policies.json").read_text()) == \
         {"best_policy.pt": file_sha256(a / "best_policy.pt"), "policy.pt": file_sha256(a / "policy.pt")}
     committed = list(csv.DictReader(open(tmp_path / "report" / "table1.csv")))
@@ -481,11 +487,21 @@ def test_the_report_keeps_a_record_of_its_runs_that_recomputes_the_table(tmp_pat
     assert by_method["TD3 PopSAN"]["Hopper-v5 held-out (c)"] == "700.0 (σ 0.0, 1 seeds)"  # b's is stale
     assert by_method["TD3 DNN-SNN (5, H, GPU)"]["Hopper-v5 held-out (c)"] == "25.0 (σ 0.0, 1 seeds)"
     assert len(find_runs(tmp_path)) == 3  # the record beside the table is not a fourth, fifth and sixth run
-    hashes = record / "td3-popsan/hopper/seed0/policies.json"
-    hashes.write_text(json.dumps({"best_policy.pt": "0" * 64}))
+    (record / "td3-popsan/hopper/seed0/best_policy.pt").write_bytes(b"another policy")
     skipped = []
     find_runs(record, skipped)
+    assert [(Path(p).name, "has changed since" in why) for p, why in skipped] == [("heldout.json", True)]
+    (record / "td3-popsan/hopper/seed0/best_policy.pt").write_bytes((a / "best_policy.pt").read_bytes())
+    hashes = record / "td3-popsan/hopper/seed0/policies.json"
+    old_record = tmp_path / "old_record"  # a record made before policies were kept: its hashes decide
+    shutil.copytree(record / "td3-popsan/hopper/seed0", old_record / "seed0")
+    for name in ("best_policy.pt", "policy.pt"):
+        (old_record / "seed0" / name).unlink()
+    (old_record / "seed0" / "policies.json").write_text(json.dumps({"best_policy.pt": "0" * 64}))
+    skipped = []
+    find_runs(old_record, skipped)
     assert [(Path(p).name, "had changed when the record was made" in why) for p, why in skipped] == [("heldout.json", True)]
+    shutil.rmtree(old_record)  # (a copy of a run beside the runs would count once, as the other copy)
     shutil.rmtree(m)  # the next report's record holds only the runs of its table
     write_report(tmp_path, tmp_path / "report")
     assert not (record / "td3-popmlp").exists() and (record / "td3-popsan/hopper/seed0/loihi.json").exists()

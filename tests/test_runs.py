@@ -573,3 +573,28 @@ def test_popmlp_configs_written_before_the_output_option_read_as_unbounded_relu(
     assert TrainConfig.from_dict(d).popmlp_output == "relu"
     with pytest.raises(UsageError, match="popmlp-output"):
         TrainConfig(actor="popsan", popmlp_output="bounded")
+
+
+def test_every_post_step_runs_on_a_run_record_alone(tmp_path, capsys):
+    """A committed table keeps its policies beside its records: evaluate, loihi, energy, convert and export-nir run
+    on the record folder, which has no checkpoint or replay buffer, and give what they give on the run itself."""
+    import shutil
+
+    from popsan_lite.study.report import write_report
+
+    train(tiny_td3("popsan", steps=600), tmp_path / "runs" / "popsan", progress=False)
+    train(tiny_td3("popmlp", steps=600), tmp_path / "runs" / "popmlp", progress=False)
+    on_run = convert_run(tmp_path / "runs" / "popmlp", episodes=1, factors=(0.5, 1.0))
+    write_report(tmp_path / "runs", tmp_path / "report")
+    records = tmp_path / "report" / "run_records"
+    shutil.rmtree(tmp_path / "runs")  # the machine that trained them is gone
+    assert not list(records.rglob("checkpoint.pt"))
+    on_record = convert_run(records / "popmlp", episodes=1, factors=(0.5, 1.0))
+    assert on_record["activation_maxima"] == on_run["activation_maxima"] and on_record["grid"] == on_run["grid"]
+    assert on_record["policy_sha256"] == on_run["policy_sha256"]
+    for argv in (["evaluate", str(records / "popsan"), "--episodes", "1"],
+                 ["loihi", str(records / "popsan"), "--episodes", "1"],
+                 ["energy", str(records / "popsan"), "--episodes", "1"],
+                 ["export-nir", str(records / "popsan"), str(tmp_path / "p.nir")]):
+        assert main(argv) == 0, argv
+    capsys.readouterr()

@@ -10,10 +10,13 @@ sweep whose spec raised ``steps``) writes a new ``best_policy.pt``, and every re
 the old one is then stale: ``sweep`` makes it again, ``report`` leaves it out and says so.
 
 A *run record* (``report`` writes one per run under ``run_records/``, beside the table) is the
-small part of a run folder that a reader needs to recompute the table: its config, its
-evaluations and its derived results, without the policy files. Its ``policies.json`` holds the
-SHA-256 of each policy file the run folder held when the record was made, and ``stale_reason``
-checks a recorded result against it.
+small part of a run folder that a reader needs to recompute the table and to re-use the trained
+policies: its config, its evaluations, its derived results, its policy files and the observations a
+conversion used (``KEPT_IN_RECORDS``; never the checkpoint with its replay buffer), so that
+``evaluate``, ``loihi``, ``energy``, ``convert``, ``export-nir`` and ``rollout`` run on the record
+itself. Its ``policies.json`` holds the SHA-256 of each policy file the run folder held when the
+record was made, and ``stale_reason`` checks a recorded result against it (records made before
+policies were kept hold only the hashes).
 """
 from __future__ import annotations
 
@@ -30,6 +33,11 @@ POLICY_FILES = {"best": BEST_POLICY, "final": POLICY}  # --policy NAME -> its fi
 CONVERSION_GLOB, LOIHI_GLOB = "conversion_T*.json", "loihi*.json"
 HELDOUT_GLOB = "heldout*.json"
 RECORDS, POLICY_HASHES = "run_records", "policies.json"  # report's copies of its run folders, and their hashes
+# the raw training observations a conversion's activation maxima came from (the replay buffer's last 20,000):
+# small, so that a run record converts again without the checkpoint and its replay buffer
+CONVERSION_OBS = "conversion_observations.pt"
+# what a run record keeps of a run beside its records: its policies (small; never the checkpoint or replay buffer)
+KEPT_IN_RECORDS, RECORD_FILE_LIMIT = (BEST_POLICY, POLICY, CONVERSION_OBS), 8 * 2**20
 
 
 def result_name(stem: str, policy: str = "best") -> str:

@@ -74,9 +74,11 @@ from ..rl.artifacts import (
     CONFIG,
     CONVERSION_GLOB,
     HELDOUT_GLOB,
+    KEPT_IN_RECORDS,
     LOIHI_GLOB,
     POLICY_HASHES,
     PROGRESS,
+    RECORD_FILE_LIMIT,
     RECORDS,
     heldout_result,
     loihi_result,
@@ -599,13 +601,15 @@ def write_records(runs: list[dict], root, dest) -> int:
                 except ValueError:
                     continue
                 results.append(path)
-        for path in [r["dir"] / CONFIG, r["dir"] / PROGRESS, *results]:
+        kept = [r["dir"] / name for name in KEPT_IN_RECORDS
+                if (r["dir"] / name).is_file() and (r["dir"] / name).stat().st_size <= RECORD_FILE_LIMIT]
+        for path in [r["dir"] / CONFIG, r["dir"] / PROGRESS, *results, *kept]:
             atomic_write_bytes(rec / path.name, path.read_bytes())
         hashes = policy_hashes(r["dir"])
         if not hashes and (r["dir"] / POLICY_HASHES).exists():  # the run is itself a record: keep its hashes
             hashes = json.loads((r["dir"] / POLICY_HASHES).read_text())
         atomic_write_bytes(rec / POLICY_HASHES, (json.dumps(hashes, indent=1) + "\n").encode())
-        written += len(results) + 3
+        written += len(results) + len(kept) + 3
     shutil.rmtree(dest, ignore_errors=True)
     staging.mkdir(parents=True, exist_ok=True)
     staging.rename(dest)
