@@ -39,7 +39,7 @@ from .neuromorphic.energy import BACKENDS as ENERGY_BACKENDS
 from .neuromorphic.loihi import LoihiOptions
 from .neuromorphic.nir import DEFAULT_DT
 from .rl.artifacts import POLICY_FILES
-from .rl.config import FIELDS, PRESETS, TrainConfig, UsageError, flag, make_config
+from .rl.config import FIELDS, PRESETS, TrainConfig, UsageError, choices_of, flag, make_config
 from .snn.coding import ENCODINGS
 from .snn.neurons import RESETS
 from .study.conversion import NEURONS, NORMS_HELP
@@ -94,8 +94,8 @@ def add_config_options(parser: argparse.ArgumentParser, resolved: TrainConfig) -
             text = f"{meta['help']} (not used by {resolved.algo} with the {resolved.actor} actor: {meta['why']})"
         text = text.replace("%", "%%")
         kwargs = {"default": None, "help": text}
-        if meta["choices"]:
-            kwargs["choices"] = meta["choices"]
+        if choices_of(f):
+            kwargs["choices"] = choices_of(f)
         if kind is bool:
             parser.add_argument(flag(name), action=argparse.BooleanOptionalAction, **kwargs)
         elif name == "hidden":

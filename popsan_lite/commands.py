@@ -24,6 +24,7 @@ from .rl.evaluation import evaluation_seeds, held_out_seeds
 from .rl.policy import load_run
 from .rl.provenance import provenance
 from .rl.runs import load_checkpoint, output_file, save_checkpoint
+from .rl.spec import actor_kind, actors_that, algorithm, algorithms_that
 from .snn.networks import MLPActor
 from .study import bench, conversion
 
@@ -222,11 +223,11 @@ def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int 
     started = time.perf_counter()
     pol = load_run(run_dir, policy)
     cfg = pol.cfg
-    if cfg.actor != "popmlp":
+    if not actor_kind(cfg.actor).converts:
         raise UsageError(f"{run_dir} was trained with --actor {cfg.actor}; conversion needs a deep actor with "
-                         "PopSAN's architecture (train with --actor popmlp)")
-    if cfg.algo not in ("td3", "ddpg"):
-        raise UsageError(f"{run_dir} was trained with {cfg.algo}; conversion needs a td3 or ddpg run (its "
+                         f"PopSAN's architecture (train with --actor {actors_that(lambda k: k.converts)})")
+    if not algorithm(cfg.algo).deterministic:
+        raise UsageError(f"{run_dir} was trained with {cfg.algo}; conversion needs a {algorithms_that(lambda a: a.deterministic)} run (its "
                          "deterministic actor is converted, and its replay buffer gives the activation maxima)")
     if reset not in ("hard", "soft"):
         raise UsageError(f"--reset must be hard or soft, got {reset!r}")

@@ -85,12 +85,12 @@ def fused_adam_batch(algo, n=8):
 def test_a_plain_fused_adam_reaches_the_next_action(algo):
     """Any optimiser, not only the package's own: a plain ``torch.optim.Adam(fused=True)`` (whose
     steps move no version counter) put in place of the actor's, stepped by ``update()``."""
-    from popsan_lite.rl.algorithms import AGENTS
+    from popsan_lite.rl.spec import algorithm
 
     torch.manual_seed(0)
     spec = EnvSpec("Pendulum-v1", 3, 1, 2.0, 200)
     extra = {"batch_size": 8, "rollout_steps": 8, "num_envs": 1} if algo == "ppo" else {}
-    agent = AGENTS[algo](make_config(algo, "popsan", hidden=(32, 32), actor_lr=1e-2, **extra), spec)
+    agent = algorithm(algo).agent(make_config(algo, "popsan", hidden=(32, 32), actor_lr=1e-2, **extra), spec)
     net = agent.actor.mean_net if algo == "sac" else agent.actor
     params = [*agent.actor.parameters(), *([agent.log_std] if algo == "ppo" else [])]
     agent.actor_opt = agent.parts["actor_opt"] = torch.optim.Adam(params, lr=1e-2, fused=True)

@@ -161,10 +161,10 @@ def test_a_directly_built_config_is_complete():
 
 @pytest.mark.parametrize("algo, actor, option, reason", [
     ("ppo", "popsan", {"log_std_lr": 1e-3}, "train at --actor-lr"),
-    ("ppo", "mlp", {"start_steps": 5}, "no replay buffer"),
+    ("ppo", "mlp", {"start_steps": 5}, "only TD3, DDPG and SAC read it"),  # the declarations that list it
     ("sac", "popsan", {"target_noise": 0.1}, "only TD3 and DDPG"),
     ("td3", "mlp", {"encoding": "probabilistic"}, "only PopSAN"),
-    ("td3", "mlp", {"timesteps": 15}, "not spiking"),
+    ("td3", "mlp", {"timesteps": 15}, "only PopSAN and RateSAN read it"),
     ("td3", "popsan", {"num_envs": 4}, "only PPO"),
 ])
 def test_options_an_algorithm_does_not_use_are_refused(algo, actor, option, reason):

@@ -79,7 +79,7 @@ def test_the_price_of_a_spiking_run_grows_with_its_timesteps(tmp_path):
     rows = {r["run"]: r["cpu_hours_left"] for r in sweep.dry_run(sweep.load_spec(spec), tmp_path / "out")["list"]}
     five, twenty_five = rows["ratesan/hopper-v5/timesteps=5/seed0"], rows["ratesan/hopper-v5/timesteps=25/seed0"]
     assert twenty_five / five == pytest.approx(0.68 + 0.32 * 5, rel=0.01)
-    assert rows["deep/hopper-v5/seed0"] == pytest.approx(1_000_000 / sweep.STEPS_PER_SECOND[("off", "mlp")] / 3600,
+    assert rows["deep/hopper-v5/seed0"] == pytest.approx(1_000_000 / sweep.STEPS_PER_SECOND[(sweep.OFF_POLICY, "mlp")] / 3600,
                                                          abs=0.01)
 
 

@@ -1,39 +1,32 @@
 """What every algorithm shares: the actor named by the config, the optimiser, Polyak averaging,
-the Gaussian log-probability, and the ``Agent`` base class (checkpointable parts, acting)."""
+the Gaussian log-probability, and the ``Agent`` base class (checkpointable parts, acting).
+
+The ``Agent`` protocol, what the loops and the run folder rely on: ``act(obs, deterministic)``,
+``update(batch) -> info`` (detached tensors for ``metrics.csv``), ``parts`` (what a checkpoint
+holds), ``actor`` and ``policy_state()`` (what a policy file holds), ``spiking_net()`` and
+``actor_statistics(obs)``; the on-policy loop also calls ``sample``, ``critic`` and ``gae``
+(``rl/onpolicy.py``)."""
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 
 from ..snn.inference import SingleObservationPath
 from ..snn.monitor import activation_statistics, spike_statistics
-from ..snn.networks import MLPActor, PopMLPActor, PopSAN
-from ..snn.ratesan import RateSAN
-from .config import SPIKING, TrainConfig
 from .envs import EnvSpec
+from .spec import actor_kind
+
+if TYPE_CHECKING:
+    from .config import TrainConfig
 
 
 def make_actor(cfg: TrainConfig, spec: EnvSpec, output: str = "tanh") -> nn.Module:
-    """The actor named by ``cfg.actor`` (PopSAN, the deep MLP, RateSAN, or the deep actor with
-    PopSAN's architecture), mapping normalised observations to ``act_limit * tanh(a)``
-    (``output="tanh"``) or the raw ``a`` (``"none"``, SAC's Gaussian mean)."""
-    limit = spec.act_limit
-    if cfg.actor == "popsan":
-        return PopSAN(spec.obs_dim, spec.act_dim, hidden=cfg.hidden, timesteps=cfg.timesteps,
-                      in_pop=cfg.in_pop, out_pop=cfg.out_pop, encoding=cfg.encoding,
-                      learnable_encoder=not cfg.fixed_encoder, act_limit=limit, output=output,
-                      backward=cfg.backward, detach_reset=cfg.detach_reset)
-    if cfg.actor == "ratesan":
-        return RateSAN(spec.obs_dim, spec.act_dim, hidden=cfg.hidden, timesteps=cfg.timesteps, act_limit=limit,
-                       output=output, backward=cfg.backward, detach_reset=cfg.detach_reset,
-                       rate_output=cfg.rate_output)
-    if cfg.actor == "popmlp":
-        return PopMLPActor(spec.obs_dim, spec.act_dim, cfg.hidden, cfg.in_pop, cfg.out_pop, act_limit=limit,
-                           output=output, learnable_encoder=not cfg.fixed_encoder,
-                           out_activation=cfg.popmlp_output)
-    return MLPActor(spec.obs_dim, spec.act_dim, cfg.hidden, act_limit=limit, output=output)
+    """The actor of ``cfg.actor``'s kind (``rl/actors.py``), mapping normalised observations to
+    ``act_limit * tanh(a)`` (``output="tanh"``) or the raw ``a`` (``"none"``, SAC's Gaussian mean)."""
+    return actor_kind(cfg.actor).build(cfg, spec, output)
 
 
 def adam(params, lr: float | None = None) -> torch.optim.Adam:
@@ -117,7 +110,7 @@ class Agent:
 
     def spiking_net(self) -> nn.Module | None:
         """The spiking network inside the actor (PopSAN or RateSAN), or None for a deep actor."""
-        return self.actor if self.cfg.actor in SPIKING else None
+        return self.actor if actor_kind(self.cfg.actor).spiking else None
 
     def actor_statistics(self, obs: torch.Tensor) -> dict:
         """What ``metrics.csv`` logs about the actor on a batch: the spike statistics of a spiking

@@ -1,16 +1,21 @@
-"""The algorithm registry: which agent class and which loop train each ``--algo``."""
+"""The algorithm registry: every ``--algo``, one line each. Each module declares its
+``AlgorithmSpec`` (name, family, agent class, loop, the options it reads and their defaults;
+``rl/spec.py``), and ``register`` makes it known to the configuration, the command line and the
+trainer."""
 from __future__ import annotations
 
-from .offpolicy import train_off_policy
-from .onpolicy import train_on_policy
-from .ppo import PPO
-from .sac import SAC
-from .td3 import TD3
+from . import ppo, sac, td3
+from .spec import ALGORITHMS, algorithm, register
 
-AGENTS = {"td3": TD3, "ddpg": TD3, "sac": SAC, "ppo": PPO}  # DDPG is TD3 with DDPG's config
-LOOPS = {"td3": train_off_policy, "ddpg": train_off_policy, "sac": train_off_policy, "ppo": train_on_policy}
+register(td3.SPEC)
+register(td3.DDPG_SPEC)
+register(sac.SPEC)
+register(ppo.SPEC)
 
 
 def build_agent(cfg, spec):
     """The agent of ``cfg.algo`` for the task ``spec``."""
-    return AGENTS[cfg.algo](cfg, spec)
+    return algorithm(cfg.algo).agent(cfg, spec)
+
+
+__all__ = ["ALGORITHMS", "build_agent"]

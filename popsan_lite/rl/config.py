@@ -6,8 +6,11 @@ field resolves to for the chosen ``--algo``, ``--actor`` and ``--env``. Resoluti
 validation happen in one place, ``TrainConfig.__post_init__``: a field left at ``None`` takes
 the paper's default for the algorithm, actor and task (supplementary Sec. 2; where the paper
 is silent, the authors' reference code), and a config is either complete and valid or refused
-with a ``UsageError`` that names the option. Options that the chosen algorithm or actor does not
-use stay ``None`` and are refused if set, with the reason.
+with a ``UsageError`` that names the option. The defaults, and which options a run reads, come
+from the algorithm's and the actor kind's declarations (``rl/spec.py``: ``AlgorithmSpec`` in
+``rl/td3.py``, ``rl/sac.py``, ``rl/ppo.py``; ``ActorKind`` in ``rl/actors.py``), never from a
+comparison of names here. Options that the chosen algorithm or actor does not read stay ``None``
+and are refused if set, naming who reads them.
 
 The resolved config is written to the run folder's ``config.json``.
 """
@@ -24,12 +27,8 @@ from ..errors import UsageError
 from ..snn.coding import ENCODINGS
 from ..snn.networks import BACKWARDS, POPMLP_OUTPUTS
 from ..snn.ratesan import RATE_OUTPUTS
+from .spec import ACTOR_KINDS, ALGORITHMS, actor_kind, algorithm, readers, resolve_default
 
-ALGOS = ("td3", "ddpg", "sac", "ppo")
-ACTORS = ("popsan", "mlp", "ratesan", "popmlp")  # popmlp: deep actor with PopSAN's architecture
-SPIKING = ("popsan", "ratesan")  # the one definition of "a spiking actor"
-POPULATION = ("popsan", "popmlp")  # actors with population encoder and decoder
-OFF_POLICY = ("td3", "ddpg", "sac")
 # What each field is, the one record of it (``option(kind=...)``), read by resume, the command line,
 # sweeps and the report:
 #   method       what is learned and how: a run that differs here is a different method (a Table 1 row)
@@ -44,60 +43,58 @@ PRESETS = {
     # per environment, evaluated every 10k of its steps = every 100k environment steps (README, "Deviations").
     "ppo_reference": {"algo": "ppo", "steps": 10_000_000, "rollout_steps": 1000, "eval_every": 100_000},
 }
+READERS = (None, "algorithm", "actor")
 
 
-def default_encoding(algo: str, env: str) -> str:
-    """TD3/DDPG-PopSAN: probabilistic for Hopper and Walker2d, deterministic otherwise; SAC, PPO:
-    deterministic (supplementary Sec. 2)."""
-    if algo in ("td3", "ddpg") and env.split("-")[0] in ("Hopper", "Walker2d"):
-        return "probabilistic"
-    return "deterministic"
-
-
-def option(help: str, default=None, *, resolve=None, used_by=None, why: str = "", choices=None,
-           kind: str = "method"):
-    """A documented config field. ``resolve(algo, actor, env)`` gives a default that depends on
-    the run; ``used_by(algo, actor)`` says whether the run reads the field (``why`` says why not);
-    ``kind`` is one of ``KINDS``."""
-    assert kind in KINDS, kind
-    conditional = resolve is not None or used_by is not None
-    meta = {"help": help, "resolve": resolve or (lambda a, c, e: default), "used_by": used_by, "why": why,
+def option(help: str, default=None, *, reader: str | None = None, declared: bool = False, why: str = "",
+           choices=None, kind: str = "method"):
+    """A documented config field. ``reader``: whose option it is, read only by the algorithms
+    (``"algorithm"``) or actor kinds (``"actor"``) whose declaration lists it (``rl/spec.py``); a
+    run that does not read it refuses it, with ``why`` (or, by default, who reads it). A field
+    with a reader, or ``declared``, takes its default from the declarations, ``default`` where they
+    give none. ``choices``: the allowed values, or a function giving them; ``kind``: one of ``KINDS``."""
+    assert kind in KINDS and reader in READERS, (kind, reader)
+    resolved = reader is not None or declared
+    meta = {"help": help, "fallback": default, "reader": reader, "resolved": resolved, "why": why,
             "choices": choices, "kind": kind, "cli": kind != "bookkeeping"}
-    return field(default=None if conditional else default, metadata=meta)
+    return field(default=None if resolved else default, metadata=meta)
 
 
-def _off_policy(algo, actor):
-    return algo in OFF_POLICY
+def choices_of(f) -> tuple | None:
+    """A field's allowed values (a function's are computed now: the registries fill at import)."""
+    c = f.metadata["choices"]
+    return tuple(c()) if callable(c) else c
 
 
-def _td3(algo, actor):
-    return algo in ("td3", "ddpg")
+def reads(name: str, algo: str, actor: str) -> bool:
+    """Whether a run of ``algo`` with ``actor`` reads option ``name`` (its declarations list it)."""
+    reader = FIELDS[name].metadata["reader"]
+    if reader is None:
+        return True
+    spec, kind = algorithm(algo), actor_kind(actor)
+    return spec.reads(name, kind) if reader == "algorithm" else name in kind.options
 
 
-def _ppo(algo, actor):
-    return algo == "ppo"
-
-
-def _spiking(algo, actor):
-    return actor in SPIKING
-
-
-def _population(algo, actor):
-    return actor in POPULATION
-
-
-NOT_OFF_POLICY = "PPO learns from its own rollouts, with no replay buffer or warm-up"
-NOT_PPO = "only PPO runs parallel rollouts with a clipped surrogate"
-NOT_SPIKING = "the actor is not spiking"
-NOT_POPULATION = "the actor has no population encoder and decoder"
+def refusal(name: str, algo: str, actor: str) -> str:
+    """Why a run of ``algo`` with ``actor`` does not read option ``name``: the field's ``why``, or who reads it."""
+    meta = FIELDS[name].metadata
+    if meta["why"]:
+        return meta["why"]
+    who = readers(name, meta["reader"])
+    if meta["reader"] == "algorithm" and name in algorithm(algo).conditional:
+        return f"{algorithm(algo).title} reads it only with other actors than {actor_kind(actor).title}"
+    if not who:
+        return "no algorithm or actor declares it"
+    return f"only {' and '.join([', '.join(who[:-1]), who[-1]] if len(who) > 1 else who)} {'read' if len(who) > 1 else 'reads'} it"
 
 
 @dataclass
 class TrainConfig:
-    algo: str = option("the RL algorithm (TD3, DDPG = TD3 without its three additions, SAC, PPO)", "td3",
-                       choices=ALGOS)
-    actor: str = option("popsan: the spiking actor; mlp: the deep actor; ratesan: rate-coded spiking actor; "
-                        "popmlp: deep actor with PopSAN's architecture, for conversion", "popsan", choices=ACTORS)
+    algo: str = option("the RL algorithm (rl/algorithms.py: TD3, DDPG = TD3 without its three additions, SAC, PPO)",
+                       "td3", choices=lambda: ALGORITHMS)
+    actor: str = option("the actor kind (rl/actors.py: popsan, the spiking actor; mlp, the deep actor; ratesan, "
+                        "rate-coded spiking actor; popmlp, deep actor with PopSAN's architecture, for conversion)",
+                        "popsan", choices=lambda: ACTOR_KINDS)
     env: str = option("gymnasium task id with a flat Box observation and bounded Box actions", "Pendulum-v1")
     steps: int = option("environment steps to train for (the paper: 1M)", 1_000_000, kind="schedule")
     seed: int = option("random seed of the networks, exploration and episode resets (reference code: 0, 10, ..., 90)",
@@ -115,85 +112,61 @@ class TrainConfig:
     eval_every: int = option("evaluate the deterministic policy every this many environment steps", 10_000, kind="schedule")
     eval_episodes: int = option("episodes per evaluation", 10, kind="schedule")
     metrics_every: int = option("write a metrics.csv row every this many gradient updates", 250, kind="execution")
-    # -- learning rates ----------------------------------------------------------------------
-    # popmlp, the DNN that DNN-SNN converts, has PopSAN's architecture (supplementary Sec. 3) and trains at PopSAN's
-    # rates: at the deep actor's 1e-3 it collapsed to a saturated constant action on every Hopper-v5 seed (study
-    # popmlp_study, README Deviations)
+    # -- learning rates (each actor kind's per family, rl/actors.py; PPO's critic, rl/ppo.py) -----
     actor_lr: float = option("actor learning rate (PPO: with its log-std variable; RateSAN: 1e-5, Tang et al. "
-                             "2020's train_sddpg.py; popmlp: PopSAN's)",
-                             resolve=lambda a, c, e: (1e-5 if c == "ratesan" and a != "ppo" else
-                                                      {"ppo": 5e-6}.get(a, 1e-4) if c in (*SPIKING, "popmlp")
-                                                      else {"ppo": 1e-4}.get(a, 1e-3)))
-    critic_lr: float = option("critic learning rate", resolve=lambda a, c, e: 1e-4 if a == "ppo" else 1e-3)
-    log_std_lr: float = option("learning rate of SAC's separate log-std network", resolve=lambda a, c, e: 1e-3,
-                               used_by=lambda a, c: a == "sac" and c != "mlp",
+                             "2020's train_sddpg.py; popmlp: PopSAN's)", 1e-3, declared=True)
+    critic_lr: float = option("critic learning rate", 1e-3, declared=True)
+    log_std_lr: float = option("learning rate of SAC's separate log-std network", 1e-3, reader="algorithm",
                                why="only SAC with a population or spiking actor has a separate log-std network "
                                    "(the deep SAC actor's log-std head and PPO's log-std variable train at --actor-lr)")
-    # -- off-policy (TD3, DDPG, SAC) ---------------------------------------------------------
-    polyak: float = option("target networks: theta_targ <- polyak theta_targ + (1 - polyak) theta",
-                           resolve=lambda a, c, e: 0.995, used_by=_off_policy, why=NOT_OFF_POLICY)
-    replay_size: int = option("replay buffer capacity (transitions)", resolve=lambda a, c, e: 1_000_000,
-                              used_by=_off_policy, why=NOT_OFF_POLICY, kind="schedule")
-    start_steps: int = option("uniform random actions for the first this many steps (reference code)",
-                              resolve=lambda a, c, e: 10_000, used_by=_off_policy, why=NOT_OFF_POLICY, kind="schedule")
-    update_after: int = option("no gradient updates before this many steps", resolve=lambda a, c, e: 1_000,
-                               used_by=_off_policy, why=NOT_OFF_POLICY, kind="schedule")
-    update_every: int = option("every this many steps, this many gradient updates", resolve=lambda a, c, e: 50,
-                               used_by=_off_policy, why=NOT_OFF_POLICY)
-    twin_critics: bool = option("two critics and the min over them (TD3's clipped double Q; SAC)",
-                                resolve=lambda a, c, e: a in ("td3", "sac"), used_by=lambda a, c: a in OFF_POLICY,
-                                why="PPO has one state-value critic")
-    # -- TD3 / DDPG --------------------------------------------------------------------------
-    act_noise: float = option("std of the Gaussian exploration noise", resolve=lambda a, c, e: 0.1, used_by=_td3,
-                              why="only TD3 and DDPG explore with additive noise")
-    target_noise: float = option("std of TD3's target-policy smoothing noise (0: none, as DDPG)",
-                                 resolve=lambda a, c, e: 0.2 if a == "td3" else 0.0, used_by=_td3,
-                                 why="only TD3 and DDPG have a target policy to smooth")
-    noise_clip: float = option("the smoothing noise is clipped to [-noise_clip, noise_clip]",
-                               resolve=lambda a, c, e: 0.5, used_by=_td3, why="only TD3 and DDPG smooth the target policy")
-    policy_delay: int = option("actor and target updates once per this many critic updates (DDPG: 1)",
-                               resolve=lambda a, c, e: 2 if a == "td3" else 1, used_by=_td3,
-                               why="only TD3 and DDPG delay the actor update")
-    # -- SAC ---------------------------------------------------------------------------------
-    alpha: float = option("SAC's fixed entropy coefficient", resolve=lambda a, c, e: 0.2,
-                          used_by=lambda a, c: a == "sac", why="only SAC has an entropy coefficient")
-    # -- PPO ---------------------------------------------------------------------------------
-    num_envs: int = option("parallel environments", resolve=lambda a, c, e: 10, used_by=_ppo, why=NOT_PPO)
-    rollout_steps: int = option("steps per environment and iteration (reference: 1000; README Deviations)",
-                                resolve=lambda a, c, e: 200, used_by=_ppo, why=NOT_PPO)
-    clip_ratio: float = option("clip range of the probability ratio", resolve=lambda a, c, e: 0.2, used_by=_ppo,
-                               why=NOT_PPO)
-    ent_coef: float = option("entropy bonus coefficient", resolve=lambda a, c, e: 0.001, used_by=_ppo, why=NOT_PPO)
-    vf_coef: float = option("value-loss coefficient", resolve=lambda a, c, e: 0.5, used_by=_ppo, why=NOT_PPO)
-    gae_lambda: float = option("GAE lambda", resolve=lambda a, c, e: 0.95, used_by=_ppo, why=NOT_PPO)
-    epochs: int = option("optimisation epochs per iteration", resolve=lambda a, c, e: 25, used_by=_ppo, why=NOT_PPO)
-    log_std_init: float = option("initial value of the state-independent log-std", resolve=lambda a, c, e: -0.5,
-                                 used_by=_ppo, why=NOT_PPO)
-    # -- spiking and population actors (paper Sec. 2.2) --------------------------------------
-    timesteps: int = option("SNN timesteps T per inference", resolve=lambda a, c, e: 5, used_by=_spiking,
-                            why=NOT_SPIKING)
-    in_pop: int = option("input population size per observation dimension", resolve=lambda a, c, e: 10,
-                         used_by=_population, why=NOT_POPULATION)
-    out_pop: int = option("output population size per action dimension", resolve=lambda a, c, e: 10,
-                          used_by=_population, why=NOT_POPULATION)
-    fixed_encoder: bool = option("freeze the receptive fields mu, sigma (the Fig. 5a ablation)",
-                                 resolve=lambda a, c, e: False, used_by=_population, why=NOT_POPULATION)
-    encoding: str = option("how the encoder turns stimulation A into spikes (paper eq. 2 or Bernoulli)",
-                           resolve=lambda a, c, e: default_encoding(a, e), used_by=lambda a, c: c == "popsan",
-                           why="only PopSAN has a spiking population encoder", choices=ENCODINGS)
+    # -- off-policy (the loop's, rl/offpolicy.py; TD3, DDPG and SAC's) --------------------------
+    polyak: float = option("target networks: theta_targ <- polyak theta_targ + (1 - polyak) theta", 0.995,
+                           reader="algorithm")
+    replay_size: int = option("replay buffer capacity (transitions)", 1_000_000, reader="algorithm", kind="schedule")
+    start_steps: int = option("uniform random actions for the first this many steps (reference code)", 10_000,
+                              reader="algorithm", kind="schedule")
+    update_after: int = option("no gradient updates before this many steps", 1_000, reader="algorithm",
+                               kind="schedule")
+    update_every: int = option("every this many steps, this many gradient updates", 50, reader="algorithm")
+    twin_critics: bool = option("two critics and the min over them (TD3's clipped double Q; SAC)", True,
+                                reader="algorithm")
+    # -- TD3 / DDPG (rl/td3.py) -----------------------------------------------------------------
+    act_noise: float = option("std of the Gaussian exploration noise", 0.1, reader="algorithm")
+    target_noise: float = option("std of TD3's target-policy smoothing noise (0: none, as DDPG)", 0.2,
+                                 reader="algorithm")
+    noise_clip: float = option("the smoothing noise is clipped to [-noise_clip, noise_clip]", 0.5, reader="algorithm")
+    policy_delay: int = option("actor and target updates once per this many critic updates (DDPG: 1)", 2,
+                               reader="algorithm")
+    # -- SAC (rl/sac.py) ------------------------------------------------------------------------
+    alpha: float = option("SAC's fixed entropy coefficient", 0.2, reader="algorithm")
+    # -- PPO (rl/ppo.py, and the on-policy loop's, rl/onpolicy.py) ---------------------------------
+    num_envs: int = option("parallel environments", 10, reader="algorithm")
+    rollout_steps: int = option("steps per environment and iteration (reference: 1000; README Deviations)", 200,
+                                reader="algorithm")
+    clip_ratio: float = option("clip range of the probability ratio", 0.2, reader="algorithm")
+    ent_coef: float = option("entropy bonus coefficient", 0.001, reader="algorithm")
+    vf_coef: float = option("value-loss coefficient", 0.5, reader="algorithm")
+    gae_lambda: float = option("GAE lambda", 0.95, reader="algorithm")
+    epochs: int = option("optimisation epochs per iteration", 25, reader="algorithm")
+    log_std_init: float = option("initial value of the state-independent log-std", -0.5, reader="algorithm")
+    # -- spiking and population actors (paper Sec. 2.2; rl/actors.py) -----------------------------
+    timesteps: int = option("SNN timesteps T per inference", 5, reader="actor")
+    in_pop: int = option("input population size per observation dimension", 10, reader="actor")
+    out_pop: int = option("output population size per action dimension", 10, reader="actor")
+    fixed_encoder: bool = option("freeze the receptive fields mu, sigma (the Fig. 5a ablation)", False, reader="actor")
+    encoding: str = option("how the encoder turns stimulation A into spikes (paper eq. 2 or Bernoulli; TD3 and DDPG: "
+                           "Bernoulli on Hopper and Walker2d, rl/td3.py)", "deterministic", reader="actor",
+                           choices=ENCODINGS)
     rate_output: str = option("RateSAN's output: single (one neuron per action, its rate mapped onto the action "
                               "range, as Tang et al. 2020's code) or pairs (the difference of two neurons' rates)",
-                              resolve=lambda a, c, e: "single", used_by=lambda a, c: c == "ratesan",
-                              why="only RateSAN reads its actions from rates", choices=RATE_OUTPUTS)
+                              "single", reader="actor", choices=RATE_OUTPUTS)
     popmlp_output: str = option("activation of the DNN's output populations: relu (unbounded) or bounded "
-                                "(min(relu(x), 1), the [0, 1] a spike rate can take)",
-                                resolve=lambda a, c, e: "relu", used_by=lambda a, c: c == "popmlp",
-                                why="only the popmlp actor has ReLU output populations", choices=POPMLP_OUTPUTS)
-    backward: str = option("manual: the fused hand-derived BPTT; autograd: the step-by-step reference",
-                           resolve=lambda a, c, e: "manual", used_by=_spiking, why=NOT_SPIKING, choices=BACKWARDS)
+                                "(min(relu(x), 1), the [0, 1] a spike rate can take)", "relu", reader="actor",
+                                choices=POPMLP_OUTPUTS)
+    backward: str = option("manual: the fused hand-derived BPTT; autograd: the step-by-step reference", "manual",
+                           reader="actor", choices=BACKWARDS)
     detach_reset: bool = option("treat the reset (1 - o) as a constant in the backward, as the supplementary's "
-                                "equations do (README Deviations)", resolve=lambda a, c, e: True,
-                                used_by=_spiking, why=NOT_SPIKING)
+                                "equations do (README Deviations)", True, reader="actor")
     # -- bookkeeping (written by the trainer) ------------------------------------------------
     version: str = option("popsan_lite version", "", kind="bookkeeping")
     commit: str = option("git commit of the code that trained the run", "", kind="bookkeeping")
@@ -206,25 +179,22 @@ class TrainConfig:
                                   kind="bookkeeping")
 
     def __post_init__(self):
-        if self.algo not in ALGOS:
-            raise UsageError(f"unknown algorithm {self.algo!r}; choose one of {', '.join(ALGOS)}")
-        if self.actor not in ACTORS:
-            raise UsageError(f"unknown actor {self.actor!r}; choose one of {', '.join(ACTORS)}")
+        algo, kind = algorithm(self.algo), actor_kind(self.actor)  # one sentence for an unknown name
         self.hidden = tuple(self.hidden)
         for f in dataclasses.fields(self):
             value, meta = getattr(self, f.name), f.metadata
-            used_by = meta["used_by"]
-            if used_by is not None and not used_by(self.algo, self.actor):
+            if not meta["resolved"]:
+                continue
+            if not reads(f.name, self.algo, self.actor):
                 if value is not None:
                     raise UsageError(f"{flag(f.name)} is not used by {self.algo} with the {self.actor} actor: "
-                                     f"{meta['why']}; leave it out")
+                                     f"{refusal(f.name, self.algo, self.actor)}; leave it out")
             elif value is None:
-                setattr(self, f.name, meta["resolve"](self.algo, self.actor, self.env))
+                setattr(self, f.name, resolve_default(f.name, algo, kind, self.env, meta["fallback"]))
         validate(self)
 
     def uses(self, name: str) -> bool:
-        used_by = FIELDS[name].metadata["used_by"]
-        return used_by is None or used_by(self.algo, self.actor)
+        return reads(name, self.algo, self.actor)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -240,13 +210,13 @@ class TrainConfig:
             raise UsageError(f"config has unknown fields {sorted(unknown)}; was it written by a newer popsan_lite?")
         d = dict(d)
         algo, actor = d.get("algo", "td3"), d.get("actor", "popsan")
+        algorithm(algo), actor_kind(actor)  # one sentence for a name this version does not declare
         if actor == "ratesan" and "rate_output" not in d:
             d["rate_output"] = "pairs"  # RateSAN runs written before the option: the difference-of-pairs output
         if actor == "popmlp" and "popmlp_output" not in d:
             d["popmlp_output"] = "relu"  # popmlp runs written before the option: unbounded output populations
-        for name, f in FIELDS.items():
-            used_by = f.metadata["used_by"]
-            if used_by is not None and not used_by(algo, actor):
+        for name in FIELDS:
+            if not reads(name, algo, actor):
                 d[name] = None
         return cls(**d)
 
@@ -372,15 +342,15 @@ def validate(cfg: TrainConfig) -> None:
         if not 0.0 <= getattr(cfg, name) <= 1.0:
             raise UsageError(f"{flag(name)} must lie in [0, 1], got {getattr(cfg, name)}")
     for name, f in FIELDS.items():
-        choices, value = f.metadata["choices"], getattr(cfg, name)
+        choices, value = choices_of(f), getattr(cfg, name)
         if choices and value is not None and value not in choices:
             raise UsageError(f"{flag(name)} must be one of {', '.join(choices)}, got {value!r}")
     if any(h < 1 for h in cfg.hidden) or not cfg.hidden:
         raise UsageError(f"--hidden needs one or more positive layer sizes, got {list(cfg.hidden)}")
-    if cfg.algo in OFF_POLICY and cfg.batch_size > cfg.replay_size:
+    if cfg.uses("replay_size") and cfg.batch_size > cfg.replay_size:
         raise UsageError(f"--batch-size {cfg.batch_size} is larger than the replay buffer (--replay-size "
                          f"{cfg.replay_size}); a minibatch is drawn from the buffer")
-    if cfg.algo == "ppo" and cfg.batch_size > cfg.num_envs * cfg.rollout_steps:
+    if cfg.uses("rollout_steps") and cfg.batch_size > cfg.num_envs * cfg.rollout_steps:
         raise UsageError(f"the PPO minibatch (--batch-size {cfg.batch_size}) is larger than one rollout "
                          f"(--num-envs x --rollout-steps = {cfg.num_envs * cfg.rollout_steps})")
     if not DEVICE.match(cfg.device):

@@ -20,9 +20,13 @@ from .envs import EpisodeLog, make_env
 from .replay import ReplayBuffer
 from .runs import Run
 
+# the options this loop reads (each off-policy algorithm's declaration adds its own: rl/td3.py, rl/sac.py)
+OPTIONS = frozenset({"replay_size", "start_steps", "update_after", "update_every"})
+
 
 def train_off_policy(run: Run) -> None:
-    """Train ``run.agent`` (TD3, DDPG or SAC) until ``run.cfg.steps``, resuming from ``run.ckpt``."""
+    """Train ``run.agent`` (an off-policy agent: TD3, DDPG, SAC) until ``run.cfg.steps``, resuming from
+    ``run.ckpt``. The agent is the ``Agent`` protocol (``rl/agent.py``): ``act``, ``update``."""
     cfg, spec, agent, normalizer = run.cfg, run.spec, run.agent, run.normalizer
     env = make_env(cfg.env, cfg.max_ep_len)
     log = EpisodeLog(cfg.seed)

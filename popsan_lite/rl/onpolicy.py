@@ -4,7 +4,7 @@
         3   collect rollout_steps steps from each of num_envs environments with the current policy
             (PPO.sample: action, log-probability, V(s)); at an episode end, reset that environment
             (its own seed, for exact resume) and bootstrap a truncated step from V(final observation)
-        4-5 GAE advantages and returns (ppo.gae)
+        4-5 GAE advantages and returns (the agent's ``gae``: ppo.gae)
         6-7 agent.update(batch): epochs x minibatches of the clipped surrogate and value loss
         evaluate and checkpoint every eval_every environment steps (``rl/runs.Run``)
 
@@ -17,12 +17,16 @@ import numpy as np
 import torch
 
 from .envs import EpisodeLog, make_env
-from .ppo import gae
 from .runs import Run
+
+OPTIONS = frozenset({"num_envs", "rollout_steps", "gae_lambda"})  # the options this loop reads
 
 
 def train_on_policy(run: Run) -> None:
-    """Train ``run.agent`` (PPO) until ``run.cfg.steps`` environment steps, resuming from ``run.ckpt``."""
+    """Train ``run.agent`` (an on-policy agent: PPO) until ``run.cfg.steps`` environment steps, resuming from
+    ``run.ckpt``. Beyond the ``Agent`` protocol (``rl/agent.py``) the agent gives ``sample(s) -> (a, log pi,
+    V(s))``, its value network ``critic``, ``gae`` (the advantage estimator) and, in ``update``'s info, the
+    number of gradient steps as ``"updates"``."""
     import gymnasium as gym
 
     cfg, agent, normalizer, dev = run.cfg, run.agent, run.normalizer, run.agent.device
@@ -65,7 +69,7 @@ def train_on_policy(run: Run) -> None:
             run.advance(n)
         roll = {k: torch.stack(v) for k, v in buf.items()}
         if run.advantages is None:  # lines 4-5
-            adv, ret = gae(roll["rew"], roll["val"], roll["next_val"], roll["ended"], cfg.gamma, cfg.gae_lambda)
+            adv, ret = agent.gae(roll["rew"], roll["val"], roll["next_val"], roll["ended"], cfg.gamma, cfg.gae_lambda)
         else:  # a replacement GAE (notebook 06: the student's), advantages only; R = A + V as gae returns it
             adv = run.advantages(roll["rew"], roll["val"], roll["next_val"], roll["ended"], cfg.gamma, cfg.gae_lambda)
             ret = adv + roll["val"]

@@ -23,6 +23,7 @@ from .config import TrainConfig, UsageError, check_seed
 from .envs import EnvSpec, make_env
 from .evaluation import act_fn, deterministic_act, evaluate
 from .runs import RunFolder
+from .spec import ACTOR_KINDS, actor_kind, actors_that, algorithm
 
 POLICIES = tuple(POLICY_FILES)  # "best", "final"
 
@@ -77,13 +78,15 @@ class Policy:
     def popsan(self, command: str = "this command"):
         """(PopSAN, post): the run's spiking network and the map from its output to the action
         (identity for TD3, DDPG and PPO; ``limit * tanh`` for SAC, whose PopSAN gives the mean)."""
-        if self.cfg.actor != "popsan":
-            raise UsageError(f"{self.run_dir} was trained with --actor {self.cfg.actor}; {command} needs a PopSAN "
-                             "run (train with --actor popsan)")
-        if self.cfg.algo == "sac":
+        if not actor_kind(self.cfg.actor).deploys:
+            titles = " or ".join(k.title for k in ACTOR_KINDS.values() if k.deploys)
+            raise UsageError(f"{self.run_dir} was trained with --actor {self.cfg.actor}; {command} needs a {titles} "
+                             f"run (train with --actor {actors_that(lambda k: k.deploys)})")
+        net = self.agent.spiking_net()
+        if algorithm(self.cfg.algo).actor_output == "none":  # the network gives the Gaussian mean (SAC)
             limit = self.spec.act_limit
-            return self.agent.actor.mean_net, lambda a: limit * np.tanh(a)
-        return self.agent.actor, lambda a: a
+            return net, lambda a: limit * np.tanh(a)
+        return net, lambda a: a
 
     def describe(self) -> dict:
         """Which policy a result used, for its JSON."""

@@ -35,7 +35,9 @@ import math
 import torch
 
 from ..snn.networks import VCritic
+from . import onpolicy
 from .agent import Agent, adam, gaussian_log_prob, make_actor
+from .spec import ON_POLICY, AlgorithmSpec
 
 
 def gae(rew, val, next_val, ended, gamma, lam):
@@ -61,6 +63,8 @@ def clipped_surrogate(logp: torch.Tensor, logp_old: torch.Tensor, adv: torch.Ten
     return -torch.min(ratio * adv, ratio.clamp(1.0 - clip, 1.0 + clip) * adv).mean()
 
 class PPO(Agent):
+    gae = staticmethod(gae)  # the advantage estimator the on-policy loop calls (lines 4-5)
+
     def __init__(self, cfg, spec):
         super().__init__(cfg, spec)
         dev = self.device
@@ -151,3 +155,10 @@ class PPO(Agent):
         out["explained_variance"] = 1.0 - (batch["ret"] - values).var() / batch["ret"].var().clamp_min(1e-12)
         out["updates"] = steps
         return out
+
+
+SPEC = AlgorithmSpec(
+    "ppo", "PPO", "PPO (Schulman et al. 2017): clipped surrogate on parallel rollouts", ON_POLICY, PPO,
+    onpolicy.train_on_policy,
+    options=onpolicy.OPTIONS | {"clip_ratio", "ent_coef", "vf_coef", "epochs", "log_std_init"},
+    defaults={"critic_lr": 1e-4}, keywords=frozenset({"advantages"}))

@@ -35,8 +35,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..snn.networks import QCritic, check_obs, mlp, relu_activations
+from . import offpolicy
 from .agent import Agent, adam, gaussian_log_prob, make_actor, polyak_update
-from .config import SPIKING
+from .spec import OFF_POLICY, AlgorithmSpec, actor_kind
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
@@ -55,6 +56,12 @@ def soft_q_target(r: torch.Tensor, d: torch.Tensor, q1_targ: torch.Tensor, q2_ta
     return r + gamma * (1.0 - d) * (torch.minimum(q1_targ, q2_targ) - alpha * logp_next)
 
 
+def separate_log_std(kind) -> bool:
+    """A population or spiking actor gives the mean only, and a separate MLP the log-std; the deep actor
+    has a log-std head on its trunk."""
+    return kind.spiking or kind.population
+
+
 class SquashedGaussianActor(nn.Module):
     """Gaussian policy squashed by tanh. Every actor but the deep MLP (PopSAN, RateSAN, PopMLP)
     gives only the mean (``mean_net``) and takes the log-std from a separate MLP; the deep actor
@@ -63,7 +70,7 @@ class SquashedGaussianActor(nn.Module):
     def __init__(self, cfg, spec):
         super().__init__()
         self.obs_dim, self.act_limit = spec.obs_dim, spec.act_limit
-        self.separate_log_std = cfg.actor != "mlp"
+        self.separate_log_std = separate_log_std(actor_kind(cfg.actor))
         if self.separate_log_std:
             self.mean_net = make_actor(cfg, spec, output="none")
             self.log_std_net = mlp([spec.obs_dim, *cfg.hidden, spec.act_dim])
@@ -176,4 +183,11 @@ class SAC(Agent):
         return {**info, **info_pi}
 
     def spiking_net(self):
-        return self.actor_.mean_net if self.cfg.actor in SPIKING else None
+        return self.actor_.mean_net if actor_kind(self.cfg.actor).spiking else None
+
+
+SPEC = AlgorithmSpec(
+    "sac", "SAC", "SAC (Haarnoja et al. 2018) with a fixed entropy coefficient", OFF_POLICY, SAC,
+    offpolicy.train_off_policy, options=offpolicy.OPTIONS | {"polyak", "twin_critics", "alpha"},
+    conditional={"log_std_lr": separate_log_std}, defaults={"twin_critics": True}, actor_output="none",
+    price_factor=1.4)  # two actor passes per update: measured 1.4x a TD3 step (sweep --dry-run)

@@ -37,7 +37,9 @@ import torch
 import torch.nn.functional as F
 
 from ..snn.networks import QCritic
+from . import offpolicy
 from .agent import Agent, adam, make_actor, polyak_update
+from .spec import OFF_POLICY, AlgorithmSpec
 
 
 def target_action(mu_targ: torch.Tensor, noise: torch.Tensor, sigma: float, c: float, limit: float) -> torch.Tensor:
@@ -126,3 +128,24 @@ class TD3(Agent):
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
         self.n_updates = int(state.get("n_updates", 0))
+
+
+def default_encoding(kind, env: str) -> str:
+    """TD3/DDPG-PopSAN: probabilistic encoding for Hopper and Walker2d, deterministic otherwise
+    (supplementary Sec. 2)."""
+    return "probabilistic" if env.split("-")[0] in ("Hopper", "Walker2d") else "deterministic"
+
+
+# the options TD3 and DDPG read: the loop's, Polyak averaging, the critics, the exploration and target noise
+TD3_OPTIONS = offpolicy.OPTIONS | {"polyak", "twin_critics", "act_noise", "target_noise", "noise_clip", "policy_delay"}
+SPEC = AlgorithmSpec(
+    "td3", "TD3", "TD3 (Fujimoto et al. 2018): twin critics, target smoothing, delayed actor updates", OFF_POLICY,
+    TD3, offpolicy.train_off_policy, options=TD3_OPTIONS,
+    defaults={"twin_critics": True, "target_noise": 0.2, "policy_delay": 2, "encoding": default_encoding},
+    deterministic=True)
+# DDPG is TD3 without its three additions: one critic, no target smoothing, no delay
+DDPG_SPEC = AlgorithmSpec(
+    "ddpg", "DDPG", "DDPG (Lillicrap et al. 2015) = TD3 without its three additions", OFF_POLICY, TD3,
+    offpolicy.train_off_policy, options=TD3_OPTIONS,
+    defaults={"twin_critics": False, "target_noise": 0.0, "policy_delay": 1, "encoding": default_encoding},
+    deterministic=True)

@@ -15,12 +15,13 @@ import torch
 
 from ..snn.networks import ObsNormalizer
 from ..version import __version__
-from .algorithms import LOOPS, build_agent
+from .algorithms import build_agent
 from .artifacts import BEST_POLICY, CHECKPOINT, POLICY, PROGRESS, TENSORBOARD
 from .config import TrainConfig, UsageError, resume_config
 from .envs import env_spec, make_env
 from .provenance import git_commit, machine
 from .runs import Run, RunFolder, load_checkpoint, write_progress
+from .spec import ALGORITHMS, algorithm
 
 
 def resolve_device(name: str) -> torch.device:
@@ -67,8 +68,9 @@ def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = T
     from tqdm.auto import tqdm
 
     folder = RunFolder(out)
-    if advantages is not None and (cfg is None or cfg.algo != "ppo"):
-        raise UsageError("advantages replaces PPO's GAE; it applies to --algo ppo runs only")
+    if advantages is not None and (cfg is None or not algorithm(cfg.algo).accepts("advantages")):
+        takers = " / ".join(a.name for a in ALGORITHMS.values() if a.accepts("advantages"))
+        raise UsageError(f"advantages replaces PPO's GAE; it applies to --algo {takers} runs only")
     if resume and not folder.path.is_dir():
         raise UsageError(f"--resume: {folder.path} does not exist; give the --out of the run to continue, "
                          "or leave --resume out to start a new run there")
@@ -119,7 +121,7 @@ def train(cfg: TrainConfig | None, out, resume: bool = False, progress: bool = T
             if run.step < cfg.steps:
                 with tqdm(total=cfg.steps, initial=run.step, disable=not progress, unit="step", mininterval=0.5,
                           desc=f"{cfg.algo}-{cfg.actor} {cfg.env}") as run.bar:
-                    LOOPS[cfg.algo](run)
+                    algorithm(cfg.algo).loop(run)
                 run.bar = None
         except OSError as exc:
             if exc.errno in (errno.ENOSPC, errno.EDQUOT):

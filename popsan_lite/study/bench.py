@@ -18,6 +18,7 @@ import torch
 from ..rl.artifacts import CHECKPOINT
 from ..rl.config import make_config
 from ..rl.envs import EnvSpec
+from ..rl.spec import algorithm
 from ..rl.td3 import TD3
 from ..rl.train import train
 from ..snn.inference import NumpyPopSAN, calls_per_second, numpy_policy
@@ -51,7 +52,7 @@ def learn(out="runs/bench", quick: bool = False, only=None, threads: int = 1) ->
             continue
         opts = dict(opts, threads=threads)
         if quick:
-            steps = 1_000 if algo != "ppo" else 4_000
+            steps = 4_000 if algorithm(algo).on_policy else 1_000
             opts.update(eval_every=steps, eval_episodes=1, start_steps=200, update_after=200)
         cfg = make_config(algo, actor, env, steps=steps, **opts)
         run_dir = out / key

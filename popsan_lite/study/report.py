@@ -87,6 +87,7 @@ from ..rl.artifacts import (
 )
 from ..rl.config import NOT_A_VARIANT, TrainConfig, UsageError, describe_run, make_config, run_identity
 from ..rl.runs import read_progress
+from ..rl.spec import actor_kind
 
 PAPER_TABLE1 = {  # paper Table 1, "Max average rewards over 10 models" (std across models)
     "PopSAN (5, H, GPU)": {"HalfCheetah": (10729, 644), "Hopper": (3599, 68), "Walker2d": (4995, 682), "Ant": (5416, 673)},
@@ -103,18 +104,14 @@ PAPER_TABLE1 = {  # paper Table 1, "Max average rewards over 10 models" (std acr
 SHORT = {"timesteps": "T", "fixed_encoder": "fixed encoder"}
 
 
-NAMES = {"popsan": "PopSAN", "mlp": "deep actor", "ratesan": "RateSAN", "popmlp": "DNN (PopSAN architecture)"}
-
-
 def variant_extras(cfg: TrainConfig) -> list[str]:
     """Every hyperparameter that differs from the paper's default for the run's algorithm, actor
-    and task (seed, budget and schedule excluded); RateSAN always shows its T (Fig. 4)."""
+    and task (seed, budget and schedule excluded), and those its actor kind always names (RateSAN's T, Fig. 4)."""
     default = make_config(cfg.algo, cfg.actor, cfg.env).to_dict()
-    extras = []
+    extras, always = [], actor_kind(cfg.actor).labelled
     for name, value in cfg.to_dict().items():
-        if name in NOT_A_VARIANT or value == default[name]:
-            if not (cfg.actor == "ratesan" and name == "timesteps"):
-                continue
+        if (name in NOT_A_VARIANT or value == default[name]) and name not in always:
+            continue
         if name == "fixed_encoder":
             if value:
                 extras.append("fixed encoder")
@@ -128,7 +125,7 @@ def variant_extras(cfg: TrainConfig) -> list[str]:
 def variant(cfg: TrainConfig) -> str:
     """A readable label of what distinguishes a run: its actor, plus ``variant_extras``."""
     extras = variant_extras(cfg)
-    return NAMES[cfg.actor] + (f" ({', '.join(extras)})" if extras else "")
+    return actor_kind(cfg.actor).row + (f" ({', '.join(extras)})" if extras else "")
 
 
 def read_run(folder: Path) -> dict:

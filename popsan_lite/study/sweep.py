@@ -71,6 +71,7 @@ from ..rl.artifacts import (
 )
 from ..rl.config import FIELDS, TrainConfig, UsageError, make_config
 from ..rl.runs import RunFolder, read_progress
+from ..rl.spec import OFF_POLICY, ON_POLICY, actor_kind, actors_that, algorithm, algorithms_that
 from ..snn.neurons import RESETS
 from .conversion import NEURONS, parse_norm
 from .report import write_report
@@ -83,15 +84,15 @@ PROG = [sys.executable, "-m", "popsan_lite"]
 # seeds: 14,009 s, 5,138 s and 8,901 s per 1M steps; tests/test_sweep.py checks them against those records);
 # the others are ``bench speed``'s training loop (RateSAN and probabilistic encoding have no NumPy acting
 # path; SAC does two actor passes, PPO counts environment steps of its 10 environments). For --dry-run only.
-STEPS_PER_SECOND = {("off", "popsan"): 71.4, ("off", "mlp"): 194.6, ("off", "ratesan"): 60.0, ("off", "popmlp"): 112.3,
-                    ("ppo", "popsan"): 300.0, ("ppo", "mlp"): 900.0, ("ppo", "ratesan"): 200.0, ("ppo", "popmlp"): 800.0}
+STEPS_PER_SECOND = {(OFF_POLICY, "popsan"): 71.4, (OFF_POLICY, "mlp"): 194.6, (OFF_POLICY, "ratesan"): 60.0,
+                    (OFF_POLICY, "popmlp"): 112.3, (ON_POLICY, "popsan"): 300.0, (ON_POLICY, "mlp"): 900.0,
+                    (ON_POLICY, "ratesan"): 200.0, (ON_POLICY, "popmlp"): 800.0}
 # A spiking actor's forward and backward grow with its timesteps T; the rest of a step (the critics, the
 # environment, the replay buffer) does not. The share of a T = 5 step's time that does not grow with T,
 # measured here (TD3 on Hopper-v5, 4,000 steps at T = 5, 15 and 25, one thread on the 2-core machine; PopSAN
 # 32.6 s at T = 5 and 89.7 s at T = 25, RateSAN 33.0, 48.8 and 69.2 s, 5 s of start-up taken off):
 TIMESTEP_FIXED_SHARE = {"popsan": 0.48, "ratesan": 0.68}
 PROBABILISTIC_SLOWDOWN = 1.6  # probabilistic encoding acts through torch, not the NumPy path
-SAC_SLOWDOWN = 1.4
 # seconds per post-step on this machine: a conversion grid search evaluates 12 x episodes
 # episodes of 1000 steps at about 2,500 inferences per second; Loihi two passes (float at about
 # 2,500, the chip at about 400) on the evaluation and again on the held-out episodes.
@@ -309,10 +310,11 @@ def expand(spec: dict) -> list[Task]:
             task = Task(name, row_name, options, converts, int(loihi.get("episodes", 10)) if loihi else None,
                         int(heldout.get("episodes", 10)) if heldout else None)
             cfg = task.config()  # validates every option now, with its one-sentence error
-            if converts and (cfg.actor != "popmlp" or cfg.algo not in ("td3", "ddpg")):
-                raise UsageError(f"row {row_name!r} asks for convert, which needs a td3 or ddpg run with --actor popmlp "
-                                 f"(this row trains {cfg.algo} with --actor {cfg.actor}); remove convert from the row")
-            if task.loihi and cfg.actor != "popsan":
+            if converts and not (actor_kind(cfg.actor).converts and algorithm(cfg.algo).deterministic):
+                raise UsageError(f"row {row_name!r} asks for convert, which needs a {algorithms_that(lambda a: a.deterministic)} run with --actor "
+                                 f"{actors_that(lambda k: k.converts)} (this row trains {cfg.algo} with --actor {cfg.actor}); remove convert "
+                                 "from the row")
+            if task.loihi and not actor_kind(cfg.actor).deploys:
                 raise UsageError(f"row {row_name!r} asks for loihi, which deploys a PopSAN (this row trains --actor "
                                  f"{cfg.actor}); remove loihi from the row")
             tasks.append(task)
@@ -406,18 +408,26 @@ def state(root: Path, task: Task) -> str:
     return "done" if all(post_is_current(folder, f, eps) for f, _, eps in post_steps(task)) else "trained"
 
 
+def measured_like(kind) -> str:
+    """The actor kind whose measured speed prices ``kind``: its own, or, for a kind without a measurement
+    here, the measured kind it is most like (spiking: PopSAN; population-coded: popmlp; else the deep actor)."""
+    if (OFF_POLICY, kind.name) in STEPS_PER_SECOND:
+        return kind.name
+    return "popsan" if kind.spiking else "popmlp" if kind.population else "mlp"
+
+
 def estimate_seconds(task: Task) -> float:
     """CPU seconds still to spend on ``task`` from scratch (training at the measured speeds, then
     its post-steps)."""
     cfg = task.config()
-    rate = STEPS_PER_SECOND[("ppo" if cfg.algo == "ppo" else "off", cfg.actor)]  # measured at T = 5
-    if cfg.actor in TIMESTEP_FIXED_SHARE:
-        share = TIMESTEP_FIXED_SHARE[cfg.actor]
+    spec, kind = algorithm(cfg.algo), actor_kind(cfg.actor)
+    rate = STEPS_PER_SECOND[(spec.family, measured_like(kind))]  # measured at T = 5
+    if kind.spiking:
+        share = TIMESTEP_FIXED_SHARE.get(kind.name, TIMESTEP_FIXED_SHARE["popsan"])
         rate /= share + (1 - share) * cfg.timesteps / 5
-    if cfg.actor == "popsan" and cfg.encoding == "probabilistic":
+    if cfg.uses("encoding") and cfg.encoding == "probabilistic":
         rate /= PROBABILISTIC_SLOWDOWN
-    if cfg.algo == "sac":
-        rate /= SAC_SLOWDOWN
+    rate /= spec.price_factor
     post = sum(POST_SECONDS_PER_EPISODE["convert"] * c.episodes for c in task.convert)
     post += POST_SECONDS_PER_EPISODE["loihi"] * task.loihi if task.loihi else 0.0
     post += POST_SECONDS_PER_EPISODE["heldout"] * task.heldout if task.heldout else 0.0

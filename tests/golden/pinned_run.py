@@ -58,7 +58,6 @@ def pinned_env() -> dict:
 def mutate(name: str) -> None:
     """A small change to the learning code, for the test that the golden check catches one."""
     import popsan_lite.rl.agent as agent
-    import popsan_lite.rl.onpolicy as onpolicy
     import popsan_lite.rl.ppo as ppo
     import popsan_lite.rl.sac as sac
     import popsan_lite.rl.td3 as td3
@@ -67,10 +66,10 @@ def mutate(name: str) -> None:
         original = agent.polyak_update
         for module in (td3, sac):
             module.polyak_update = lambda t, s, p: original(t, s, p * 0.999)
-    elif name == "gae":  # GAE's lambda 1% off (PPO)
+    elif name == "gae":  # GAE's lambda 1% off (PPO; the on-policy loop calls the agent's gae)
         original_gae = ppo.gae
-        onpolicy.gae = lambda rew, val, next_val, ended, gamma, lam: original_gae(rew, val, next_val, ended, gamma,
-                                                                           lam * 0.99)
+        ppo.PPO.gae = staticmethod(lambda rew, val, next_val, ended, gamma, lam: original_gae(rew, val, next_val, ended,
+                                                                                          gamma, lam * 0.99))
     else:
         raise SystemExit(f"unknown mutation {name!r}; choose polyak or gae")
 

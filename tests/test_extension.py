@@ -1,0 +1,89 @@
+"""The package grows by a module and a registry line: a fifth algorithm and a fifth actor kind, each
+declared in a module of its own and registered by one line, work through the command line (train,
+evaluate, sweep --dry-run, --help) on a temporary copy of the package, with no other file edited."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+TOY_ALGORITHM = '''"""A toy fifth algorithm: PPO with one optimisation epoch per rollout (on-policy, the loop shared)."""
+from . import onpolicy, ppo
+from .spec import ON_POLICY, AlgorithmSpec
+
+SPEC = AlgorithmSpec("ppo1", "PPO-1", "PPO with one epoch per rollout", ON_POLICY, ppo.PPO, onpolicy.train_on_policy,
+                     options=ppo.SPEC.options, defaults={"critic_lr": 1e-4, "epochs": 1})
+'''
+TOY_ACTOR = '''"""A toy fifth actor kind: a deep actor with one hidden layer, whatever --hidden says."""
+from ..snn.networks import MLPActor
+from .spec import ActorKind
+
+
+def build(cfg, spec, output="tanh"):
+    return MLPActor(spec.obs_dim, spec.act_dim, cfg.hidden[:1], act_limit=spec.act_limit, output=output)
+
+
+KIND = ActorKind("shallow", "the shallow actor", "a deep actor with one hidden layer", build,
+                 defaults={"actor_lr": lambda algo, env: 3e-3})
+'''
+
+
+def copy_with_extensions(tmp: Path) -> Path:
+    """The package copied, the two modules added, and one line each in the two registries."""
+    shutil.copytree(REPO / "popsan_lite", tmp / "popsan_lite", ignore=shutil.ignore_patterns("__pycache__"))
+    rl = tmp / "popsan_lite" / "rl"
+    (rl / "ppo1.py").write_text(TOY_ALGORITHM)
+    (rl / "shallow.py").write_text(TOY_ACTOR)
+    with open(rl / "algorithms.py", "a") as f:
+        f.write("from . import ppo1; register(ppo1.SPEC)  # noqa: E402\n")
+    with open(rl / "actors.py", "a") as f:
+        f.write("from . import shallow; register(shallow.KIND)  # noqa: E402\n")
+    return tmp
+
+
+def cli(root: Path, *args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": "1"}
+    return subprocess.run([sys.executable, "-m", "popsan_lite", *args], capture_output=True, text=True, env=env,
+                          cwd=root, timeout=600)
+
+
+def changed_files(root: Path) -> list[str]:
+    """The package files of the copy that differ from the repository's (added or edited)."""
+    out = []
+    for path in sorted((root / "popsan_lite").rglob("*.py")):
+        rel = path.relative_to(root)
+        original = REPO / rel
+        if not original.exists() or original.read_bytes() != path.read_bytes():
+            out.append(rel.as_posix())
+    return out
+
+
+def test_a_fifth_algorithm_and_a_fifth_actor_kind_cost_a_module_and_a_line_each(tmp_path):
+    root = copy_with_extensions(tmp_path)
+    assert changed_files(root) == ["popsan_lite/rl/actors.py", "popsan_lite/rl/algorithms.py",
+                                   "popsan_lite/rl/ppo1.py", "popsan_lite/rl/shallow.py"]
+    done = cli(root, "train", "--algo", "ppo1", "--actor", "shallow", "--help")
+    assert done.returncode == 0 and "(default for ppo1/shallow: 1)" in " ".join(done.stdout.split())  # --epochs
+    out = root / "run"
+    done = cli(root, "train", "--algo", "ppo1", "--actor", "shallow", "--env", "Pendulum-v1", "--steps", "400",
+               "--num-envs", "2", "--rollout-steps", "100", "--batch-size", "50", "--eval-every", "200",
+               "--eval-episodes", "1", "--hidden", "16", "16", "--quiet", "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    cfg = json.loads((out / "config.json").read_text())
+    assert (cfg["algo"], cfg["actor"], cfg["epochs"], cfg["actor_lr"], cfg["critic_lr"]) == ("ppo1", "shallow", 1,
+                                                                                            3e-3, 1e-4)
+    assert cfg["polyak"] is None and cfg["timesteps"] is None  # what neither declares is not read
+    done = cli(root, "evaluate", str(out), "--episodes", "1")
+    assert done.returncode == 0 and json.loads(done.stdout)["algo"] == "ppo1", done.stderr
+    refused = cli(root, "train", "--algo", "ppo1", "--start-steps", "5", "--out", str(root / "x"))
+    assert refused.returncode == 2 and "--start-steps is not used by ppo1" in refused.stderr
+    assert "only TD3, DDPG and SAC read it" in refused.stderr
+    spec = root / "toy.toml"
+    spec.write_text('[shared]\nenv = "Hopper-v5"\nsteps = 100_000\n[[row]]\nname = "toy"\nalgo = "ppo1"\n'
+                    'actor = "shallow"\n')
+    done = cli(root, "sweep", str(spec), "--out", str(root / "sw"), "--dry-run")  # priced as an on-policy deep actor
+    assert done.returncode == 0 and "toy/hopper-v5/seed0" in done.stdout, done.stderr
+    assert not (REPO / "popsan_lite" / "rl" / "ppo1.py").exists()  # the repository itself is untouched
