@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .errors import UsageError
 from .files import write_json
 from .neuromorphic import backends, energy, loihi, nir
 from .rl.artifacts import CHECKPOINT, CONVERSION_OBS, conversion_result, heldout_result, loihi_result
-from .rl.config import UsageError
 from .rl.evaluation import evaluation_seeds, held_out_seeds
 from .rl.policy import load_run
 from .rl.provenance import provenance

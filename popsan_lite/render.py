@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from .commands import deployed_popsan
+from .errors import UsageError
 from .files import atomic_write_bytes
 from .neuromorphic import loihi
-from .rl.config import UsageError
 from .rl.evaluation import evaluation_seeds
 from .rl.policy import load_run
 from .rl.runs import output_file

@@ -18,8 +18,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from ..errors import UsageError
 from ..files import atomic_write_bytes, writable_dir
-from ..rl.config import UsageError
 
 ENV = "POPSAN_LITE_NOTEBOOKS"
 PACKAGE = Path(__file__).resolve().parents[1]

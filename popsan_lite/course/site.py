@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from ..rl.config import UsageError
+from ..errors import UsageError
 from .paths import NOTEBOOKS, README
 
 

@@ -235,14 +235,18 @@ def report_margin(spec: dict) -> dict:
             "margin_source": f"[report] chip_equivalence_margin of the sweep's spec ({spec['sweep']['name']})"}
 
 
+def check_table(table, known, where: str, example: str) -> None:
+    """A spec's table: a TOML table whose keys are all ``known``, or one sentence naming ``where``."""
+    if not isinstance(table, dict):
+        raise UsageError(f"{where} must be a table, e.g. {example}")
+    unknown = set(table) - set(known)
+    if unknown:
+        raise UsageError(f"{where} has unknown option(s) {sorted(unknown)}; it takes {', '.join(sorted(known))}")
+
+
 def check_report_options(table, path) -> None:
     """``[report]``: known options with values of the right kind, checked before anything trains."""
-    if not isinstance(table, dict):
-        raise UsageError(f"[report] in {path} must be a table, e.g. [report] smooth = 3")
-    unknown = set(table) - set(REPORT_OPTIONS)
-    if unknown:
-        raise UsageError(f"[report] in {path} has unknown option(s) {sorted(unknown)}; it takes "
-                         f"{', '.join(REPORT_OPTIONS)}")
+    check_table(table, REPORT_OPTIONS, f"[report] in {path}", "[report] smooth = 3")
     smooth = table.get("smooth", 3)
     if isinstance(smooth, bool) or not isinstance(smooth, int) or smooth < 1:
         raise UsageError(f"[report] smooth in {path} must be {REPORT_OPTIONS['smooth']}, got {smooth!r}")
@@ -328,12 +332,7 @@ def check_post_steps(row_name: str, conv, loihi, heldout=None) -> None:
     for step, table in (("convert", conv), ("loihi", loihi), ("heldout", heldout)):
         if table is None:
             continue
-        if not isinstance(table, dict):
-            raise UsageError(f"{step} in row {row_name!r} must be a table, e.g. {step} = {{ episodes = 10 }}")
-        unknown = set(table) - POST_OPTIONS[step]
-        if unknown:
-            raise UsageError(f"{step} in row {row_name!r} has unknown option(s) {sorted(unknown)}; it takes "
-                             f"{', '.join(sorted(POST_OPTIONS[step]))}")
+        check_table(table, POST_OPTIONS[step], f"{step} in row {row_name!r}", f"{step} = {{ episodes = 10 }}")
         eps = table.get("episodes", 10)
         if isinstance(eps, bool) or not isinstance(eps, int) or eps < 1:
             raise UsageError(f"{step}.episodes in row {row_name!r} must be a whole number of at least 1, got {eps!r}")
