@@ -35,7 +35,7 @@ import threading
 import typing
 from pathlib import Path
 
-from .neuromorphic.energy import BACKENDS as ENERGY_BACKENDS
+from .neuromorphic.energy import ENERGY_MODELS
 from .neuromorphic.loihi import LoihiOptions
 from .neuromorphic.nir import DEFAULT_DT
 from .rl.artifacts import POLICY_FILES
@@ -43,7 +43,7 @@ from .rl.config import FIELDS, PRESETS, TrainConfig, UsageError, choices_of, fla
 from .snn.coding import ENCODINGS
 from .snn.neurons import RESETS
 from .study.conversion import NEURONS, NORMS_HELP
-from .study.sweep import BACKENDS as SWEEP_BACKENDS
+from .study.sweep import SWEEP_BACKENDS
 
 PROG = "python -m popsan_lite"
 COMMANDS: dict = {}  # name -> (help, declare(parser, argv) -> handler(args) -> dict | str | int | None)
@@ -220,7 +220,7 @@ def _energy(p, argv):
     add_episodes_option(p, 3)
     add_policy_option(p)
     add_encoder_option(p)
-    p.add_argument("--backend", choices=ENERGY_BACKENDS, default="opcount",
+    p.add_argument("--backend", choices=ENERGY_MODELS, default="opcount",
                    help="opcount: operation counts x published per-operation energies (default); sanafe: also "
                         "SANA-FE's Loihi model (energy by category and chip time per inference; needs the optional, "
                         'GPL-3 sanafe package: pip install "popsan_lite[sanafe]")')

@@ -115,8 +115,8 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
     ``backend="sanafe"`` adds SANA-FE's Loihi model (``neuromorphic/sanafe_chip.py``) on the encoder
     spikes of the same episodes' inferences (``inferences`` of them, evenly spaced; all by default),
     beside the op-count model on exactly those inferences."""
-    if backend not in energy.BACKENDS:
-        raise UsageError(f"--backend must be one of {', '.join(energy.BACKENDS)}, got {backend!r}")
+    if backend not in energy.ENERGY_MODELS:
+        raise UsageError(f"--backend must be one of {', '.join(energy.ENERGY_MODELS)}, got {backend!r}")
     if inferences is not None and backend == "opcount":
         raise UsageError("--inferences sets how many inferences SANA-FE simulates; add --backend sanafe, or leave it out")
     if inferences is not None and inferences < 1:

@@ -139,7 +139,7 @@ def test_every_backend_answers_the_same_interface():
 
     sim = LoihiPopSAN(trained_like(obs_dim=3, act_dim=1, hidden=(16, 16)), seed=0)
     x = sim.encode(np.random.default_rng(0).normal(size=(4, 3)))
-    runs = {name: backends.build(name, sim).infer(x) for name in backends.BACKENDS}
+    runs = {name: backends.build(name, sim).infer(x) for name in backends.CHIP_BACKENDS}
     for run in runs.values():
         assert isinstance(run, ChipRun) and run.actions.shape == (4, 1) and len(run.layers) == 3
         assert all(layer.shape[:2] == (sim.T, 4) for layer in run.layers) and run.counts

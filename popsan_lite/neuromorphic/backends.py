@@ -12,7 +12,7 @@ The two here:
 
 ``energy RUN --backend NAME`` runs the chosen backend beside ``opcount`` on the same inferences
 (``commands.backend_comparison``). A third backend is one module with a class whose ``infer``
-returns a ``ChipRun``, and one line in ``BACKENDS``.
+returns a ``ChipRun``, and one line in ``CHIP_BACKENDS``.
 """
 from __future__ import annotations
 
@@ -34,15 +34,15 @@ def _sanafe_available() -> None:
 
 
 # name -> (build(sim) -> ChipBackend, check() raising ImportError with the install sentence, or None)
-BACKENDS = {"opcount": (_opcount, None), "sanafe": (_sanafe, _sanafe_available)}
+CHIP_BACKENDS = {"opcount": (_opcount, None), "sanafe": (_sanafe, _sanafe_available)}
 
 
 def require(name: str) -> None:
     """Raise ImportError (one sentence: what to install) if backend ``name`` cannot run here."""
-    check = BACKENDS[name][1]
+    check = CHIP_BACKENDS[name][1]
     if check is not None:
         check()
 
 
 def build(name: str, sim) -> ChipBackend:
-    return BACKENDS[name][0](sim)
+    return CHIP_BACKENDS[name][0](sim)

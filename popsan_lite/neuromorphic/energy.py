@@ -20,9 +20,9 @@ measured, whole-system figures of the paper's Table 2.
 """
 from __future__ import annotations
 
-from .backends import BACKENDS as _BACKENDS
+from .backends import CHIP_BACKENDS
 
-BACKENDS = tuple(_BACKENDS)  # `energy --backend`: the op-count model alone, or also another chip model (backends.py)
+ENERGY_MODELS = tuple(CHIP_BACKENDS)  # `energy --backend`: the op-count model alone, or also another chip model (backends.py)
 
 LOIHI_PJ = {"synaptic_op": 23.6, "neuron_update_active": 81.0, "neuron_update_inactive": 52.0,
             "spike_in_tile": 1.7, "tile_hop": 3.5}

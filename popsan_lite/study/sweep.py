@@ -100,7 +100,7 @@ POST_SECONDS_PER_EPISODE = {"convert": 13 * 1000 / 2500, "loihi": 2 * (1000 / 25
                             "heldout": 1000 / 2500}
 
 
-BACKENDS = ("local", "ray", "slurm")
+SWEEP_BACKENDS = ("local", "ray", "slurm")  # where a sweep's runs run
 # The post-steps a row may ask for, their options, and which runs they apply to.
 POST_OPTIONS = {"convert": {"timesteps", "reset", "neuron", "norm", "episodes"}, "loihi": {"episodes"},
                 "heldout": {"episodes"}}
@@ -125,8 +125,8 @@ class SweepOptions:
     report: bool = True
 
     def __post_init__(self):
-        if self.backend not in BACKENDS:
-            raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        if self.backend not in SWEEP_BACKENDS:
+            raise UsageError(f"--backend must be one of {', '.join(SWEEP_BACKENDS)}, got {self.backend!r}")
         for name in ("workers", "threads", "time_min", "parallelism"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
