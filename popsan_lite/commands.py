@@ -209,11 +209,21 @@ def training_observations(run_dir, normalizer, limit: int = 20_000) -> torch.Ten
     if "obs" not in replay or replay["obs"].numel() == 0:
         raise UsageError(f"{run_dir} has no replay buffer in its checkpoint to record activation maxima from")
     raw = replay["obs"][-limit:].clone()
-    try:  # for a record of this run: the observations, without the checkpoint's replay buffer
-        save_checkpoint(run_dir / CONVERSION_OBS, {"obs": raw, "step": int(ckpt["step"])})
+    kept = run_dir / CONVERSION_OBS
+    try:  # for a record of this run: the observations, without the checkpoint's replay buffer (once per step)
+        if kept_step(kept) != int(ckpt["step"]):
+            save_checkpoint(kept, {"obs": raw, "step": int(ckpt["step"])})
     except OSError as exc:
-        print(f"warning: {run_dir / CONVERSION_OBS} could not be written ({exc.strerror})", file=sys.stderr)
+        print(f"warning: {kept} could not be written ({exc.strerror})", file=sys.stderr)
     return normalizer(raw)
+
+
+def kept_step(path: Path) -> int | None:
+    """The training step of the observations kept at ``path`` (None: none kept, or a damaged file)."""
+    try:
+        return load_checkpoint(path).get("step") if path.exists() else None
+    except UsageError:
+        return None
 
 
 def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int = 10,
