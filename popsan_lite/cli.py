@@ -39,7 +39,7 @@ from .neuromorphic.energy import ENERGY_MODELS
 from .neuromorphic.loihi import LoihiOptions
 from .neuromorphic.nir import DEFAULT_DT
 from .rl.artifacts import POLICY_FILES
-from .rl.config import FIELDS, PRESETS, TrainConfig, UsageError, choices_of, flag, make_config
+from .rl.config import FIELDS, PRESETS, SIZES, TrainConfig, UsageError, choices_of, flag, make_config
 from .snn.coding import ENCODINGS
 from .snn.neurons import RESETS
 from .study.conversion import NEURONS, NORMS_HELP
@@ -88,7 +88,7 @@ def add_config_options(parser: argparse.ArgumentParser, resolved: TrainConfig) -
         kind = next((a for a in typing.get_args(kind) if a is not type(None)), kind)
         if resolved.uses(name):
             value = getattr(resolved, name)
-            shown = " ".join(map(str, value)) if name == "hidden" else value
+            shown = " ".join(map(str, value)) if name in SIZES else value
             text = f"{meta['help']} (default for {resolved.algo}/{resolved.actor}: {shown})"
         else:
             text = f"{meta['help']} (not used by {resolved.algo} with the {resolved.actor} actor: {meta['why']})"
@@ -98,7 +98,7 @@ def add_config_options(parser: argparse.ArgumentParser, resolved: TrainConfig) -
             kwargs["choices"] = choices_of(f)
         if kind is bool:
             parser.add_argument(flag(name), action=argparse.BooleanOptionalAction, **kwargs)
-        elif name == "hidden":
+        elif name in SIZES:
             parser.add_argument(flag(name), type=int, nargs="+", metavar="SIZE", **kwargs)
         else:
             parser.add_argument(flag(name), type=kind, **kwargs)
@@ -152,8 +152,9 @@ def _train(p, argv):
 
         given = {name: getattr(args, name) for name, f in FIELDS.items()
                  if f.metadata["cli"] and getattr(args, name, None) is not None}
-        if "hidden" in given:
-            given["hidden"] = tuple(given["hidden"])
+        for name in SIZES:
+            if name in given:
+                given[name] = tuple(given[name])
         if args.resume:
             if args.preset:
                 raise UsageError(f"--preset {args.preset} sets a new run's options; a resumed run keeps its own: "
@@ -235,6 +236,19 @@ def _energy(p, argv):
         report = energy_report(args.run_dir, at_least_one(args.episodes, "--episodes"), policy=args.policy,
                                encoder=args.encoder, backend=args.backend, inferences=args.inferences)
         return report if args.json else format_table(report) + "\n\n" + report["what_the_model_can_and_cannot_say"]
+    return run
+
+
+@command("events", "event counts and energy per inference of any spiking actor's float network, one model for every "
+                   "design (JSON)")
+def _events(p, argv):
+    p.add_argument("run_dir")
+    add_episodes_option(p, 3)
+    add_policy_option(p)
+
+    def run(args):
+        from .commands import events_report
+        return events_report(args.run_dir, at_least_one(args.episodes, "--episodes"), args.policy)
     return run
 
 

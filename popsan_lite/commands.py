@@ -173,6 +173,42 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
     }
 
 
+def events_report(run_dir, episodes: int = 3, policy: str = "best") -> dict:
+    """The event model (``neuromorphic/energy.event_counts``) of a spiking actor's float network on its evaluation
+    episodes: counts and microjoules per inference, one rule for every design, with the policy that made them."""
+    started = time.perf_counter()
+    pol = load_run(run_dir, policy)
+    kind = actor_kind(pol.cfg.actor)
+    if not kind.spiking:
+        raise UsageError(f"{run_dir} was trained with --actor {pol.cfg.actor}, a deep actor; events counts the events of a "
+                         f"spiking actor (train with --actor {actors_that(lambda k: k.spiking)}; energy prices a "
+                         "PopSAN run beside the deep actor's multiply-accumulates)")
+    net = pol.agent.spiking_net()
+    limit = pol.spec.act_limit
+    post = (lambda a: limit * np.tanh(a)) if algorithm(pol.cfg.algo).actor_output == "none" else None
+    sums, n = {}, 0
+
+    def counted(obs):  # the float network on one normalised observation (a NumPy vector), its events added up
+        nonlocal n
+        a, spikes = net(torch.as_tensor(obs, dtype=torch.float32)[None], return_spikes=True)
+        for key, value in energy.event_counts(net, spikes).items():
+            sums[key] = sums.get(key, 0.0) + value
+        n += 1
+        return a.numpy()
+    with torch.no_grad():
+        returns = pol.evaluate(episodes, act=pol.act_fn(counted, post))
+    per_inference = {k: v / max(n, 1) for k, v in sums.items()}
+    uj = energy.event_energy_uj(per_inference)
+    return {"run": str(run_dir), "env": pol.cfg.env, "actor": pol.cfg.actor, "design": kind.title,
+            "episodes": episodes, **pol.describe(), "mean_return": float(returns.mean()), "inferences": n,
+            "counts_per_inference": {k: round(v, 1) for k, v in per_inference.items()},
+            "uJ_per_inference": round(uj["total"], 3), "breakdown_uJ": {k: round(v, 3) for k, v in uj.items()
+                                                                          if k != "total"},
+            "model": "the event model of neuromorphic/energy.event_counts x Davies et al. 2018 (Loihi's per-operation "
+                     "figures) + Horowitz 2014 (fp32 arithmetic of an analog input layer)",
+            "provenance": provenance(time.perf_counter() - started)}
+
+
 def backend_comparison(name: str, net, seed: int, spikes: np.ndarray, inferences: int | None = None) -> dict:
     """Chip backend ``name`` (``neuromorphic/backends.py``) and the op-count model on the same encoder
     spikes (T, N, N_in) of N inferences (``inferences`` of them, evenly spaced)."""

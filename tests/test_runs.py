@@ -164,7 +164,7 @@ def test_a_directly_built_config_is_complete():
     ("ppo", "mlp", {"start_steps": 5}, "only TD3, DDPG and SAC read it"),  # the declarations that list it
     ("sac", "popsan", {"target_noise": 0.1}, "only TD3 and DDPG"),
     ("td3", "mlp", {"encoding": "probabilistic"}, "only PopSAN"),
-    ("td3", "mlp", {"timesteps": 15}, "only PopSAN and RateSAN read it"),
+    ("td3", "mlp", {"timesteps": 15}, "only PopSAN, RateSAN, PopSAN-LIF, ILC-SAN and MDC-SAN read it"),
     ("td3", "popsan", {"num_envs": 4}, "only PPO"),
 ])
 def test_options_an_algorithm_does_not_use_are_refused(algo, actor, option, reason):

@@ -55,9 +55,15 @@ def execute_notebooks(dest: Path, smoke: bool, timeout: int = 1800) -> dict:
     return times
 
 
+# the reference pages (notebooks/reference/), in the order the README lists them
+REFERENCE_PAGES = ("install", "teaching", "library", "cli", "runs", "sweeps", "nir", "sanafe", "successors",
+                   "results", "benchmarks", "deviations", "testing")
+
+
 def stage(src: Path, executed: Path, instructor: bool = False) -> None:
     """The Sphinx source folder: configuration, home page, course guide, executed notebooks,
-    results and the local MathJax; with ``instructor``, the solution pages and the instructor pack too."""
+    results, the reference pages and the local MathJax; with ``instructor``, the solution pages and the instructor
+    pack too."""
     try:
         import jupyter_server_mathjax
     except ImportError:
@@ -76,6 +82,12 @@ def stage(src: Path, executed: Path, instructor: bool = False) -> None:
     if instructor:  # the student site holds no solution and no instructor pack
         pages = write_solution_pages(src / "solutions") + write_instructor_pages(src / "instructor")
         index = index.replace("course\n```", "course\n" + "\n".join(pages) + "\n```", 1)
+    reference = [NOTEBOOKS / "reference" / f"{name}.md" for name in REFERENCE_PAGES]
+    (src / "notebooks" / "reference").mkdir()  # the reference the README points to, in reading order
+    for page in reference:
+        shutil.copy(page, src / "notebooks" / "reference" / page.name)
+    index += ("\n```{toctree}\n:maxdepth: 1\n:caption: Reference\n\n"
+              + "\n".join(f"notebooks/reference/{name}" for name in REFERENCE_PAGES) + "\n```\n")
     results = NOTEBOOKS / "results"
     pages = []
     if results.is_dir():

@@ -20,6 +20,8 @@ measured, whole-system figures of the paper's Table 2.
 """
 from __future__ import annotations
 
+from ..snn.ilcsan import BIASED, ILCSAN, LATERAL_WEIGHTS, SELF_WEIGHTS
+from ..snn.mdcsan import MDCSAN
 from .backends import CHIP_BACKENDS
 
 ENERGY_MODELS = tuple(CHIP_BACKENDS)  # `energy --backend`: the op-count model alone, or also another chip model (backends.py)
@@ -67,6 +69,66 @@ def dnn_energy_uj(macs: int, figures: dict = HOROWITZ_PJ, weight_reads: str | No
     elif weight_reads == "dram":
         pj += macs * figures["dram_read_32bit"]
     return pj * 1e-6
+
+
+def event_counts(net, spikes: dict) -> dict:
+    """Per-inference event counts of a spiking actor's float network from its spike trains (``net(obs,
+    return_spikes=True)``'s dict, each (T, B, N)): the event model, one rule for every design (PopSAN, PopSAN-LIF,
+    ILC-SAN, MDC-SAN), so that their energies compare. It is not the chip simulator's count (which also counts
+    the pipeline's extra steps and relay compartments, ``loihi.Counters``).
+
+    - synaptic ops: every spike times its fan-out (the whole next layer), and every layer's bias as a bias
+      neuron spiking at every step to each of the layer's neurons;
+    - neuron updates: every neuron of every layer at every step, active when it fires;
+    - spikes: messages on the chip: input spikes, the hidden layers', the bias neurons';
+    - MDC-SAN: its first layer takes the analog stimulation, so its input is counted as T x N_0 x N_1 fp32
+      multiply-accumulates (``dense_macs``) instead of synaptic ops and spikes;
+    - ILC-SAN: the output spikes of steps 1..T-1 also reach their population (``pop``, 1 or ``pop - 1`` targets
+      by the connections) on the chip at the next step, its intra-layer bias is a bias neuron, and every output
+      spike drives one synapse of its action's integrator, updated (non-spiking) at every step with its bias.
+    """
+    names = ["input"] + sorted((k for k in spikes if k.startswith("layer")), key=lambda k: int(k[5:]))
+    trains = [spikes[k].double() for k in names]
+    T, B = trains[0].shape[:2]
+    sizes = [t.shape[-1] for t in trains]
+    K = len(sizes) - 1
+    syn = spk = macs = 0.0
+    if isinstance(net, MDCSAN):
+        macs = T * sizes[0] * sizes[1]
+    else:
+        syn += float(trains[0].sum()) / B * sizes[1]
+        spk += float(trains[0].sum()) / B
+    for k in range(1, K):  # hidden layers' spikes to the next layer
+        n = float(trains[k].sum()) / B
+        syn, spk = syn + n * sizes[k + 1], spk + n
+    syn += T * sum(sizes[1:])  # every layer's bias neuron, every step
+    spk += T * K
+    fired = sum(float(t.sum()) for t in trains[1:]) / B
+    updates = T * sum(sizes[1:])
+    out = {}
+    if isinstance(net, ILCSAN):
+        conn, pop = net.out.connections, net.out.pop
+        targets = (pop if conn in SELF_WEIGHTS and conn in LATERAL_WEIGHTS else
+                   pop - 1 if conn in LATERAL_WEIGHTS else 1 if conn in SELF_WEIGHTS else 0)
+        recurring = float(trains[K][:-1].sum()) / B  # the last step's spikes have no next step
+        syn += recurring * targets + (T * sizes[K] if conn in BIASED else 0)
+        spk += recurring if targets else 0.0
+        syn += float(trains[K].sum()) / B + T * net.act_dim  # the readout's synapses and bias
+        updates += T * net.act_dim  # the integrators never fire
+    out.update({"synaptic_ops": syn, "neuron_updates_active": fired, "neuron_updates_inactive": updates - fired,
+                "spikes": spk, "output_spikes": float(trains[K].sum()) / B, "dense_macs": macs})
+    return out
+
+
+def event_energy_uj(counts: dict, loihi: dict = LOIHI_PJ, fp32: dict = HOROWITZ_PJ) -> dict:
+    """Microjoules per inference of ``event_counts``: Loihi's per-operation figures for the events (a dynamic
+    neuron's update priced as a Loihi compartment's, a lower bound: Loihi has no V^2 term), fp32 arithmetic for
+    MDC-SAN's dense analog input layer (Horowitz 2014, arithmetic only)."""
+    parts = loihi_energy_uj(counts, loihi)
+    parts.pop("total")
+    parts["dense_macs"] = counts["dense_macs"] * (fp32["fp32_mult"] + fp32["fp32_add"]) * 1e-6
+    parts["total"] = sum(parts.values())
+    return parts
 
 
 LIMITS = ("An operation-count model prices the arithmetic and spike traffic of one inference; the "

@@ -21,7 +21,7 @@ the voltage update uses the current of the same step (S_t is the Affine output W
 reset is to 0 (hard) and the threshold strict. ``dt`` defaults to 1e-4 s (snnTorch's and
 SpikingJelly's default); the metadata records it with the integration rule. A simulator that
 integrates v with the previous step's current, resets by subtraction or emits several spikes per
-step differs (the README's interoperability table says which libraries do).
+step differs (the interoperability table of notebooks/reference/nir.md says which libraries do).
 """
 from __future__ import annotations
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 from ..errors import UsageError
 from ..snn.coding import ENCODINGS
+from ..snn.ilcsan import CONNECTIONS, READOUTS
 from ..snn.networks import BACKWARDS, POPMLP_OUTPUTS
 from ..snn.ratesan import RATE_OUTPUTS
 from .spec import ACTOR_KINDS, ALGORITHMS, actor_kind, algorithm, readers, resolve_default
@@ -40,23 +41,27 @@ KINDS = ("method", "schedule", "execution", "bookkeeping")
 PRESETS = {
     # The authors' PPO schedule in popsan_lite's unit, environment steps: their script counts one step per step
     # of its 10 parallel environments, so its "1M steps" are 10M environment steps, in rollouts of 1,000 steps
-    # per environment, evaluated every 10k of its steps = every 100k environment steps (README, "Deviations").
+    # per environment, evaluated every 10k of its steps = every 100k environment steps (notebooks/reference/deviations.md).
     "ppo_reference": {"algo": "ppo", "steps": 10_000_000, "rollout_steps": 1000, "eval_every": 100_000},
 }
 READERS = (None, "algorithm", "actor")
+TARGETS = ("polyak", "proxy")  # the target actor of TD3 and DDPG (rl/td3.py)
+PROXY_ONLY = "only --target proxy reads it"
+SIZES = ("hidden", "proxy_hidden")  # the layer-size lists: tuples in a config, lists in JSON and on the command line
 
 
 def option(help: str, default=None, *, reader: str | None = None, declared: bool = False, why: str = "",
-           choices=None, kind: str = "method"):
+           choices=None, kind: str = "method", requires: tuple | None = None):
     """A documented config field. ``reader``: whose option it is, read only by the algorithms
     (``"algorithm"``) or actor kinds (``"actor"``) whose declaration lists it (``rl/spec.py``); a
     run that does not read it refuses it, with ``why`` (or, by default, who reads it). A field
     with a reader, or ``declared``, takes its default from the declarations, ``default`` where they
-    give none. ``choices``: the allowed values, or a function giving them; ``kind``: one of ``KINDS``."""
+    give none. ``choices``: the allowed values, or a function giving them; ``kind``: one of ``KINDS``;
+    ``requires``: ``(field, value)``, read only when that earlier field has that value."""
     assert kind in KINDS and reader in READERS, (kind, reader)
     resolved = reader is not None or declared
     meta = {"help": help, "fallback": default, "reader": reader, "resolved": resolved, "why": why,
-            "choices": choices, "kind": kind, "cli": kind != "bookkeeping"}
+            "choices": choices, "kind": kind, "cli": kind != "bookkeeping", "requires": requires}
     return field(default=None if resolved else default, metadata=meta)
 
 
@@ -66,13 +71,19 @@ def choices_of(f) -> tuple | None:
     return tuple(c()) if callable(c) else c
 
 
-def reads(name: str, algo: str, actor: str) -> bool:
-    """Whether a run of ``algo`` with ``actor`` reads option ``name`` (its declarations list it)."""
-    reader = FIELDS[name].metadata["reader"]
+def reads(name: str, algo: str, actor: str, values=None) -> bool:
+    """Whether a run of ``algo`` with ``actor`` reads option ``name`` (its declarations list it, and, for an
+    option that ``requires`` another's value, ``values`` (the run's fields) has it)."""
+    meta = FIELDS[name].metadata
+    reader = meta["reader"]
     if reader is None:
         return True
     spec, kind = algorithm(algo), actor_kind(actor)
-    return spec.reads(name, kind) if reader == "algorithm" else name in kind.options
+    declared = spec.reads(name, kind) if reader == "algorithm" else name in kind.options
+    if declared and meta["requires"] and values is not None:
+        other, value = meta["requires"]
+        return values.get(other) == value
+    return declared
 
 
 def refusal(name: str, algo: str, actor: str) -> str:
@@ -93,7 +104,8 @@ class TrainConfig:
     algo: str = option("the RL algorithm (rl/algorithms.py: TD3, DDPG = TD3 without its three additions, SAC, PPO)",
                        "td3", choices=lambda: ALGORITHMS)
     actor: str = option("the actor kind (rl/actors.py: popsan, the spiking actor; mlp, the deep actor; ratesan, "
-                        "rate-coded spiking actor; popmlp, deep actor with PopSAN's architecture, for conversion)",
+                        "rate-coded spiking actor; popmlp, deep actor with PopSAN's architecture, for conversion; "
+                        "lif, ilcsan, mdcsan, the successors of PopSAN)",
                         "popsan", choices=lambda: ACTOR_KINDS)
     env: str = option("gymnasium task id with a flat Box observation and bounded Box actions", "Pendulum-v1")
     steps: int = option("environment steps to train for (the paper: 1M)", 1_000_000, kind="schedule")
@@ -106,7 +118,7 @@ class TrainConfig:
     batch_size: int = option("minibatch size of every gradient step (PPO: of its minibatches)", 100)
     max_ep_len: int = option("cap on the task's registered episode limit", 1000, kind="schedule")
     normalize_obs: bool = option("running mean/std observation normaliser, clipped to [-3, 3] (PPO: the "
-                                 "reference code's never updated; README Deviations)", True)
+                                 "reference code's never updated; notebooks/reference/deviations.md)", True)
     hidden: tuple = option("hidden layer sizes of every actor and critic", (256, 256))
     # -- evaluation and logging (paper Sec. 3) ------------------------------------------------
     eval_every: int = option("evaluate the deterministic policy every this many environment steps", 10_000, kind="schedule")
@@ -137,11 +149,24 @@ class TrainConfig:
     noise_clip: float = option("the smoothing noise is clipped to [-noise_clip, noise_clip]", 0.5, reader="algorithm")
     policy_delay: int = option("actor and target updates once per this many critic updates (DDPG: 1)", 2,
                                reader="algorithm")
+    target: str = option("where the critics' target actions come from: polyak (a Polyak-averaged copy of the actor) "
+                         "or proxy (Proxy Target, Xu et al. 2025: a ReLU network fitted to the actor's outputs before "
+                         "every critic step, never averaged; rl/td3.py)", "polyak", reader="algorithm",
+                         choices=TARGETS)
+    proxy_hidden: tuple = option("hidden sizes of the proxy target network (Proxy Target's Table 5: 512 512 for LIF and "
+                                 "dynamic neurons, 800 600 for PopSAN's current-based LIF)", (512, 512),
+                                 reader="algorithm", requires=("target", "proxy"), why=PROXY_ONLY)
+    proxy_lr: float = option("learning rate of the proxy target's Adam (Table 5: 1e-3 LIF, 3e-3 current-based LIF and "
+                             "dynamic neurons)", 1e-3, reader="algorithm", requires=("target", "proxy"), why=PROXY_ONLY)
+    proxy_iters: int = option("proxy steps K before each critic step (Proxy Target's Algorithm 1, line 7)", 3,
+                              reader="algorithm", requires=("target", "proxy"), why=PROXY_ONLY)
+    proxy_batch: int = option("states per proxy step N, a fresh replay minibatch each (Algorithm 1, line 8)", 256,
+                              reader="algorithm", requires=("target", "proxy"), why=PROXY_ONLY)
     # -- SAC (rl/sac.py) ------------------------------------------------------------------------
     alpha: float = option("SAC's fixed entropy coefficient", 0.2, reader="algorithm")
     # -- PPO (rl/ppo.py, and the on-policy loop's, rl/onpolicy.py) ---------------------------------
     num_envs: int = option("parallel environments", 10, reader="algorithm")
-    rollout_steps: int = option("steps per environment and iteration (reference: 1000; README Deviations)", 200,
+    rollout_steps: int = option("steps per environment and iteration (reference: 1000; notebooks/reference/deviations.md)", 200,
                                 reader="algorithm")
     clip_ratio: float = option("clip range of the probability ratio", 0.2, reader="algorithm")
     ent_coef: float = option("entropy bonus coefficient", 0.001, reader="algorithm")
@@ -163,10 +188,15 @@ class TrainConfig:
     popmlp_output: str = option("activation of the DNN's output populations: relu (unbounded) or bounded "
                                 "(min(relu(x), 1), the [0, 1] a spike rate can take)", "relu", reader="actor",
                                 choices=POPMLP_OUTPUTS)
+    connections: str = option("ILC-SAN's intra-layer connections in the output populations: intra (self and lateral, "
+                              "with bias) or one of its ablations (snn/ilcsan.py)", "intra", reader="actor",
+                              choices=CONNECTIONS)
+    readout: str = option("ILC-SAN's membrane readout: the integrator's last value, its largest-magnitude extreme or "
+                          "its mean over the T steps", "last-mem", reader="actor", choices=READOUTS)
     backward: str = option("manual: the fused hand-derived BPTT; autograd: the step-by-step reference", "manual",
                            reader="actor", choices=BACKWARDS)
     detach_reset: bool = option("treat the reset (1 - o) as a constant in the backward, as the supplementary's "
-                                "equations do (README Deviations)", True, reader="actor")
+                                "equations do (notebooks/reference/deviations.md)", True, reader="actor")
     # -- bookkeeping (written by the trainer) ------------------------------------------------
     version: str = option("popsan_lite version", "", kind="bookkeeping")
     commit: str = option("git commit of the code that trained the run", "", kind="bookkeeping")
@@ -180,12 +210,14 @@ class TrainConfig:
 
     def __post_init__(self):
         algo, kind = algorithm(self.algo), actor_kind(self.actor)  # one sentence for an unknown name
-        self.hidden = tuple(self.hidden)
+        for name in SIZES:
+            if getattr(self, name) is not None:
+                setattr(self, name, tuple(getattr(self, name)))
         for f in dataclasses.fields(self):
             value, meta = getattr(self, f.name), f.metadata
             if not meta["resolved"]:
                 continue
-            if not reads(f.name, self.algo, self.actor):
+            if not reads(f.name, self.algo, self.actor, vars(self)):
                 if value is not None:
                     raise UsageError(f"{flag(f.name)} is not used by {self.algo} with the {self.actor} actor: "
                                      f"{refusal(f.name, self.algo, self.actor)}; leave it out")
@@ -194,11 +226,13 @@ class TrainConfig:
         validate(self)
 
     def uses(self, name: str) -> bool:
-        return reads(name, self.algo, self.actor)
+        return reads(name, self.algo, self.actor, vars(self))
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
-        d["hidden"] = list(self.hidden)
+        for name in SIZES:
+            if d[name] is not None:
+                d[name] = list(d[name])
         return d
 
     @classmethod
@@ -216,7 +250,7 @@ class TrainConfig:
         if actor == "popmlp" and "popmlp_output" not in d:
             d["popmlp_output"] = "relu"  # popmlp runs written before the option: unbounded output populations
         for name in FIELDS:
-            if not reads(name, algo, actor):
+            if not reads(name, algo, actor, d):
                 d[name] = None
         return cls(**d)
 
@@ -269,7 +303,7 @@ def resume_config(saved: TrainConfig, given: dict, done_steps: int) -> TrainConf
                                  "a resumed run can only be extended")
             continue
         old = getattr(saved, name)
-        if (tuple(value) if name == "hidden" else value) != old:
+        if (tuple(value) if name in SIZES else value) != old:
             raise UsageError(f"--resume continues the run as it was configured, but {flag(name)} {value!r} would change "
                              f"it (it was trained with {old!r}); drop {flag(name)} or train a new run into another --out")
     changes = {k: v for k, v in given.items() if v is not None and (k in EXECUTION or k == "steps")}
@@ -312,8 +346,10 @@ def check_types(cfg: TrainConfig) -> None:
             raise UsageError(f"{flag(name)} is a switch (true or false), got {value!r}")
         if kind == "str" and not isinstance(value, str):
             raise UsageError(f"{flag(name)} must be text, got {value!r}")
-    if not all(isinstance(h, int) and not isinstance(h, bool) for h in cfg.hidden):
-        raise UsageError(f"--hidden needs whole-number layer sizes, got {list(cfg.hidden)}")
+    for name in SIZES:
+        sizes = getattr(cfg, name)
+        if sizes is not None and not all(isinstance(h, int) and not isinstance(h, bool) for h in sizes):
+            raise UsageError(f"{flag(name)} needs whole-number layer sizes, got {list(sizes)}")
 
 
 def validate(cfg: TrainConfig) -> None:
@@ -328,14 +364,14 @@ def validate(cfg: TrainConfig) -> None:
                          f"7.4), got {cfg.log_std_init}")
     for name in used(["steps", "batch_size", "replay_size", "max_ep_len", "update_every", "eval_every",
                       "eval_episodes", "metrics_every", "num_envs", "rollout_steps", "epochs", "timesteps",
-                      "in_pop", "out_pop", "policy_delay", "threads"]):
+                      "in_pop", "out_pop", "policy_delay", "threads", "proxy_iters", "proxy_batch"]):
         if getattr(cfg, name) < 1:
             raise UsageError(f"{flag(name)} must be at least 1, got {getattr(cfg, name)}")
     for name in used(["start_steps", "update_after", "act_noise", "target_noise", "noise_clip", "alpha",
                       "ent_coef", "vf_coef", "clip_ratio"]):
         if getattr(cfg, name) < 0:
             raise UsageError(f"{flag(name)} must be >= 0, got {getattr(cfg, name)}")
-    for name in used(["actor_lr", "critic_lr", "log_std_lr"]):
+    for name in used(["actor_lr", "critic_lr", "log_std_lr", "proxy_lr"]):
         if not getattr(cfg, name) > 0:
             raise UsageError(f"{flag(name)} must be positive, got {getattr(cfg, name)}")
     for name in used(["gamma", "polyak", "gae_lambda"]):
@@ -345,8 +381,10 @@ def validate(cfg: TrainConfig) -> None:
         choices, value = choices_of(f), getattr(cfg, name)
         if choices and value is not None and value not in choices:
             raise UsageError(f"{flag(name)} must be one of {', '.join(choices)}, got {value!r}")
-    if any(h < 1 for h in cfg.hidden) or not cfg.hidden:
-        raise UsageError(f"--hidden needs one or more positive layer sizes, got {list(cfg.hidden)}")
+    for name in SIZES:
+        sizes = getattr(cfg, name)
+        if sizes is not None and (not sizes or any(h < 1 for h in sizes)):
+            raise UsageError(f"{flag(name)} needs one or more positive layer sizes, got {list(sizes)}")
     if cfg.uses("replay_size") and cfg.batch_size > cfg.replay_size:
         raise UsageError(f"--batch-size {cfg.batch_size} is larger than the replay buffer (--replay-size "
                          f"{cfg.replay_size}); a minibatch is drawn from the buffer")

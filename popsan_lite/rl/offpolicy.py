@@ -39,6 +39,8 @@ def train_off_policy(run: Run) -> None:
         obs, _ = env.reset(seed=log.seed())
         normalizer.update(obs)
     limit = spec.act_limit
+    if hasattr(agent, "sample_states"):  # an agent that draws states of its own (TD3's proxy target)
+        agent.sample_states = lambda n: normalizer(buf.sample(n)["obs"].to(agent.device))
     while run.step < cfg.steps:
         if run.step < cfg.start_steps:  # line 4
             act = ((torch.rand(spec.act_dim) * 2.0 - 1.0) * limit).numpy()

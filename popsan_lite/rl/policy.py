@@ -78,9 +78,11 @@ class Policy:
     def popsan(self, command: str = "this command"):
         """(PopSAN, post): the run's spiking network and the map from its output to the action
         (identity for TD3, DDPG and PPO; ``limit * tanh`` for SAC, whose PopSAN gives the mean)."""
-        if not actor_kind(self.cfg.actor).deploys:
+        kind = actor_kind(self.cfg.actor)
+        if not kind.deploys:
             titles = " or ".join(k.title for k in ACTOR_KINDS.values() if k.deploys)
-            raise UsageError(f"{self.run_dir} was trained with --actor {self.cfg.actor}; {command} needs a {titles} "
+            why = f" ({kind.not_deployable})" if kind.not_deployable else ""
+            raise UsageError(f"{self.run_dir} was trained with --actor {self.cfg.actor}{why}; {command} needs a {titles} "
                              f"run (train with --actor {actors_that(lambda k: k.deploys)})")
         net = self.agent.spiking_net()
         if algorithm(self.cfg.algo).actor_output == "none":  # the network gives the Gaussian mean (SAC)

@@ -3,7 +3,7 @@
 Policy: a ~ N(mu(s), exp(log_std)) with mu(s) = limit * tanh(actor(s)) and a state-independent
 log-std variable (initialised to -0.5) trained with the actor at ``actor_lr`` (supplementary
 Sec. 2: 1e-4 for the deep actor, 5e-6 for PopSAN; the reference code used 1e-5). Deviation
-(README): the paper's mean is tanh(a); it is scaled here by the action bound so that tasks with
+(notebooks/reference/deviations.md): the paper's mean is tanh(a); it is scaled here by the action bound so that tasks with
 bounds other than 1 (InvertedPendulum-v5: 3) reach their whole range; for [-1, 1] tasks it is
 the same.
 

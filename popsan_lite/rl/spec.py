@@ -40,6 +40,7 @@ class ActorKind:
     converts: bool = False  # a DNN that DNN-to-SNN conversion converts (convert)
     options: frozenset = frozenset()  # the config options this kind reads
     defaults: dict = field(default_factory=dict)  # option -> value or (algorithm, env) -> value
+    not_deployable: str = ""  # why it does not deploy, for the refusal (a kind with deploys=False)
     label: str = ""  # its rows' name in a report's table (default: title)
     labelled: frozenset = frozenset()  # options its rows always name, default or not (RateSAN's T, Fig. 4)
 

@@ -28,6 +28,18 @@ Pseudocode (Spinning Up's TD3, lines 11-17; the interaction, lines 4-8, is ``rl/
 
 For PopSAN the critic's gradient dQ/da is the paper's nabla_a L (Sec. 2.3): it flows through the
 decoder, the spiking layers (the hand-derived BPTT, ``snn/bptt.py``) and the encoder.
+
+Proxy Target (``--target proxy``; Xu et al., NeurIPS 2025, Algorithm 1 and Eq. 8; its code
+``xuzijie32/Proxy-Target``, ``actor_critic.py``, ``PT_TD3.train``): mu_targ is a ReLU network
+(``snn/networks.ProxyTarget``), and before every critic step (line 14 above) it takes K Adam steps,
+each on a fresh replay minibatch of N states, on
+
+    L_proxy = mean over the batch and the action dimensions of (mu_targ(s) - mu(s))^2     (Eq. 8)
+
+with mu(s) the online actor's output held constant (its code's ``F.mse_loss``: the mean over every entry,
+Eq. 8's squared norm divided by the action dimension). The actor's target is never Polyak-averaged;
+the critics' targets are (line 17). K = 3, N = 256 and the proxy's sizes and learning rate per neuron
+are its Table 5 (``rl/actors.py``).
 """
 from __future__ import annotations
 
@@ -36,7 +48,7 @@ import copy
 import torch
 import torch.nn.functional as F
 
-from ..snn.networks import QCritic
+from ..snn.networks import ProxyTarget, QCritic
 from . import offpolicy
 from .agent import Agent, adam, make_actor, polyak_update
 from .spec import OFF_POLICY, AlgorithmSpec
@@ -59,7 +71,15 @@ class TD3(Agent):
         super().__init__(cfg, spec)
         dev = self.device
         self.actor_ = make_actor(cfg, spec).to(dev)
-        self.actor_targ = copy.deepcopy(self.actor_).requires_grad_(False)
+        self.proxy = cfg.target == "proxy"
+        if self.proxy:  # Proxy Target: a ReLU network fitted to the actor, never averaged
+            self.actor_targ = ProxyTarget(spec.obs_dim, spec.act_dim, cfg.proxy_hidden, spec.act_limit).to(dev)
+            self.proxy_opt = adam(self.actor_targ.parameters(), cfg.proxy_lr)
+        else:
+            self.actor_targ = copy.deepcopy(self.actor_).requires_grad_(False)
+        # the states of the proxy's fresh minibatches: set by the off-policy loop (rl/offpolicy.py); without
+        # it (an update called by hand) the proxy steps reuse the update's own minibatch
+        self.sample_states = None
         n_q = 2 if cfg.twin_critics else 1  # DDPG: one critic
         self.qs = torch.nn.ModuleList(QCritic(spec.obs_dim, spec.act_dim, cfg.hidden) for _ in range(n_q)).to(dev)
         self.qs_targ = copy.deepcopy(self.qs).requires_grad_(False)
@@ -69,6 +89,8 @@ class TD3(Agent):
         self.fast_actor = self.acting_path(self.actor_)
         self.parts = {"actor": self.actor_, "actor_targ": self.actor_targ, "critics": self.qs,
                       "critics_targ": self.qs_targ, "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
+        if self.proxy:
+            self.parts["proxy_opt"] = self.proxy_opt
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
@@ -103,9 +125,27 @@ class TD3(Agent):
         s = batch["obs"]
         return -self.qs[0](s, self.actor_(s)).mean()
 
+    def fit_proxy(self, batch: dict) -> torch.Tensor:
+        """Proxy Target's lines 7-10: K Adam steps on L_proxy (Eq. 8), each on fresh states. Returns the mean loss."""
+        total = 0.0
+        for _ in range(self.cfg.proxy_iters):
+            s = batch["obs"] if self.sample_states is None else self.sample_states(self.cfg.proxy_batch)
+            with torch.no_grad():
+                a = self.actor_(s)
+            loss = F.mse_loss(self.actor_targ(s), a)
+            self.proxy_opt.zero_grad(set_to_none=True)
+            loss.backward()
+            self.proxy_opt.step()
+            total += loss.detach()
+        return total / self.cfg.proxy_iters
+
     def update(self, batch: dict, noise: torch.Tensor | None = None) -> dict:
-        """One TD3 update (lines 12-17). Returns the losses as detached tensors."""
+        """One TD3 update (lines 12-17; with the proxy target, its fit first). Returns the losses as detached
+        tensors."""
+        proxy_loss = self.fit_proxy(batch) if self.proxy else None
         loss_q, info = self.compute_loss_q(batch, noise)
+        if proxy_loss is not None:
+            info["proxy_loss"] = proxy_loss
         self.critic_opt.zero_grad(set_to_none=True)
         loss_q.backward()
         self.critic_opt.step()
@@ -117,7 +157,8 @@ class TD3(Agent):
             loss_pi.backward()
             self.actor_opt.step()
             self.qs.requires_grad_(True)
-            polyak_update(self.actor_targ, self.actor_, self.cfg.polyak)
+            if not self.proxy:  # the proxy is fitted, never averaged
+                polyak_update(self.actor_targ, self.actor_, self.cfg.polyak)
             polyak_update(self.qs_targ, self.qs, self.cfg.polyak)
             info["actor_loss"] = loss_pi.detach()
         return info
@@ -136,8 +177,9 @@ def default_encoding(kind, env: str) -> str:
     return "probabilistic" if env.split("-")[0] in ("Hopper", "Walker2d") else "deterministic"
 
 
-# the options TD3 and DDPG read: the loop's, Polyak averaging, the critics, the exploration and target noise
-TD3_OPTIONS = offpolicy.OPTIONS | {"polyak", "twin_critics", "act_noise", "target_noise", "noise_clip", "policy_delay"}
+# the options TD3 and DDPG read: the loop's, Polyak averaging, the critics, the exploration and target noise, the target
+TD3_OPTIONS = offpolicy.OPTIONS | {"polyak", "twin_critics", "act_noise", "target_noise", "noise_clip", "policy_delay",
+                                   "target", "proxy_hidden", "proxy_lr", "proxy_iters", "proxy_batch"}
 SPEC = AlgorithmSpec(
     "td3", "TD3", "TD3 (Fujimoto et al. 2018): twin critics, target smoothing, delayed actor updates", OFF_POLICY,
     TD3, offpolicy.train_off_policy, options=TD3_OPTIONS,

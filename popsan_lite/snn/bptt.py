@@ -18,7 +18,7 @@ Derivation (layer k, timestep t; ``g_x`` means dL/dx, summed over every path):
     g_W = sum_t g_c_t o_t^(k-1)^T,   g_b = sum_t g_c_t       (weight and bias gradients, supp. eq. 10)
 
 with the terms from t+1 absent at t = T; z is the rectangular pseudo-gradient (supp. eq. 7).
-Misprint in the paper (README, "Deviations"): the BPTT recursion, supplementary eq. 9, prints
+Misprint in the paper (notebooks/reference/deviations.md): the BPTT recursion, supplementary eq. 9, prints
 ``g_c_t = g_v_{t+1} + d_c g_c_{t+1}``; Algorithm 1 puts c_t into v_t (not v_{t+1}), so the first
 term must be ``g_v_t``. Autograd agrees with the corrected form (notebook 02 shows the check).
 

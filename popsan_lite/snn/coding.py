@@ -21,7 +21,7 @@ Decoder, per action dimension j: ``a_j = W_d^(j) . fr^(j) + b_d^(j)`` with ``fr 
 (Algorithm 1, last loop), a grouped linear layer (one weight vector and bias per dimension).
 Its gradients are ``dL/dW_d = dL/da * fr`` and ``dL/db_d = dL/da`` (autograd computes them);
 the paper prints both with an extra factor W_d (main eq. 3, supplementary eq. 6), a misprint
-(README, "Deviations"; notebook 02 checks the correct forms against autograd).
+(notebooks/reference/deviations.md; notebook 02 checks the correct forms against autograd).
 """
 from __future__ import annotations
 

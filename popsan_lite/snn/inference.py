@@ -43,7 +43,8 @@ class NumpyPopSAN:
         self.theta = np.float32(1.0 - net.encoder.eps)
         self.d_c, self.d_v, self.v_th = np.float32(opts["d_c"]), np.float32(opts["d_v"]), np.float32(opts["v_th"])
         t = np.arange(self.T)
-        self.L = np.tril(float(opts["d_c"]) ** (t[:, None] - t[None, :])).astype(np.float32)
+        lag = t[:, None] - t[None, :]  # L[t, s] = d_c^(t - s) for s <= t (d_c = 0: the identity)
+        self.L = np.where(lag >= 0, float(opts["d_c"]) ** np.maximum(lag, 0), 0.0).astype(np.float32)
         self.layers = [(f32(l.fc.weight).T.copy(), self.L.sum(1, keepdims=True) * f32(l.fc.bias))
                        for l in net.snn.layers]
         self.act_dim, self.out_pop = net.decoder.act_dim, net.decoder.pop

@@ -39,16 +39,29 @@ def layer_statistics(snn, x: torch.Tensor) -> list[dict]:
             for f, s, w in zip(fired, silent, in_window)]
 
 
+def trace_statistics(traces) -> list[dict]:
+    """``layer_statistics``'s numbers from recorded traces: one ``(spikes, voltages, v_th, window)`` per layer,
+    spikes and voltages (T, B, N) (what ``traces(obs)`` of ILC-SAN and MDC-SAN gives)."""
+    out = []
+    for o, v, v_th, window in traces:
+        fired, silent, in_window = (o > 0).any(0), (o == 0).any(0), ((v - v_th).abs() < window).any(0)
+        out.append({"dead": float((~fired.any(0)).float().mean()), "saturated": float((~silent.any(0)).float().mean()),
+                    "no_gradient": float((~in_window.any(0)).float().mean())})
+    return out
+
+
 @torch.no_grad()
 def spike_statistics(net, obs: torch.Tensor) -> dict:
-    """``layer_statistics`` of a spiking actor (PopSAN or RateSAN) on normalised observations,
+    """``layer_statistics`` of a spiking actor (PopSAN, RateSAN; ILC-SAN and MDC-SAN through their ``traces``)
+    on normalised observations,
     flattened to ``{"layer1_dead": ..., "layer1_saturated": ..., ..., "output_no_gradient": ...}``.
 
     The random state is restored afterwards, so monitoring never changes a training run (the
     probabilistic encoder and RateSAN draw their input spikes)."""
     devices = [obs.device] if obs.device.type == "cuda" else []
     with torch.random.fork_rng(devices=devices):
-        stats = layer_statistics(net.snn, net.input_spikes(obs))
+        stats = trace_statistics(net.traces(obs)) if hasattr(net, "traces") else layer_statistics(
+            net.snn, net.input_spikes(obs))
     out = {}
     for k, layer in enumerate(stats, start=1):
         out[f"layer{k}_dead"], out[f"layer{k}_saturated"] = layer["dead"], layer["saturated"]

@@ -233,6 +233,20 @@ class PopMLPActor(nn.Module):
         return self.act_limit * torch.tanh(a) if self.output == "tanh" else a
 
 
+class ProxyTarget(nn.Module):
+    """Proxy Target's proxy actor (Xu et al. 2025, Sec. 4.2 and Fig. 3; its code's ``Proxy_target``): a ReLU
+    network ``act_limit * tanh(MLP(s))`` that stands in for the spiking target actor. It is never averaged;
+    ``rl/td3.py`` fits it to the online actor's outputs (Eq. 8)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden=(512, 512), act_limit: float = 1.0):
+        super().__init__()
+        self.obs_dim, self.act_limit = obs_dim, float(act_limit)
+        self.net = mlp([obs_dim, *hidden, act_dim])
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.act_limit * torch.tanh(self.net(obs))
+
+
 class QCritic(nn.Module):
     """Action-value critic Q(s, a): (256, relu, 256, relu, linear)."""
 

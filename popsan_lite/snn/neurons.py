@@ -98,10 +98,15 @@ class LIFLayer(nn.Module):
         z = torch.zeros(batch, self.fc.out_features, dtype=w.dtype, device=w.device)
         return z, z, z
 
+    def synaptic_input(self, x_t: torch.Tensor, o_prev: torch.Tensor) -> torch.Tensor:
+        """W o_t^(k-1) + b: what the layer's current receives at this step (ILC-SAN adds its own previous
+        spikes, ``snn/ilcsan.py``)."""
+        return self.fc(x_t)
+
     def forward(self, x_t: torch.Tensor, state):
         c, v, o = state
         o_prev = o.detach() if self.detach_reset else o
-        c = self.d_c * c + self.fc(x_t)
+        c = self.d_c * c + self.synaptic_input(x_t, o)
         if self.reset == "hard":
             v = self.d_v * v * (1.0 - o_prev) + c
         else:

@@ -20,7 +20,7 @@ dimension: the spiking actor of Tang et al. 2020 (IROS; its public code,
 
 ``rate_output="pairs"`` keeps the earlier design of this package instead (two output neurons per
 action, the action the difference of their rates: a_j = fr_(2j) - fr_(2j+1) in [-1, 1]), a
-deviation the README describes. There is no trainable encoder, so no gradient is needed into the
+deviation notebooks/reference/deviations.md describes. There is no trainable encoder, so no gradient is needed into the
 input spikes. ``output="none"`` returns the value in [-1, 1] before ``act_limit`` (SAC's Gaussian
 mean); ``"tanh"`` (the name kept for one interface) returns it times act_limit: a rate is already
 bounded, so no tanh is applied.

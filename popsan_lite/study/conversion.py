@@ -4,7 +4,7 @@
    stimulation A of eq. 1 in, ReLU layers of PopSAN's sizes, non-negative population activities
    out, PopSAN's grouped decoder (``snn.networks.PopMLPActor``).
 2. Copy its parameters into a PopSAN with layer-wise rescaling; its neurons are PopSAN's own LIF
-   (the paper says LIF and gives no constants; the README's Deviations section measures the
+   (the paper says LIF and gives no constants; notebooks/reference/deviations.md measures the
    choice). With lambda_k the maximum activation of layer k on training observations (``convert``
    uses the last 20,000 of the run's replay buffer; lambda_0 = 1: the input A is a rate in [0, 1]),
 

@@ -69,7 +69,7 @@ from ..rl.artifacts import (
     policy_path,
     stale_reason,
 )
-from ..rl.config import FIELDS, TrainConfig, UsageError, make_config
+from ..rl.config import FIELDS, SIZES, TrainConfig, UsageError, make_config
 from ..rl.runs import RunFolder, read_progress
 from ..rl.spec import OFF_POLICY, ON_POLICY, actor_kind, actors_that, algorithm, algorithms_that
 from ..snn.neurons import RESETS
@@ -86,7 +86,13 @@ PROG = [sys.executable, "-m", "popsan_lite"]
 # path; SAC does two actor passes, PPO counts environment steps of its 10 environments). For --dry-run only.
 STEPS_PER_SECOND = {(OFF_POLICY, "popsan"): 71.4, (OFF_POLICY, "mlp"): 194.6, (OFF_POLICY, "ratesan"): 60.0,
                     (OFF_POLICY, "popmlp"): 112.3, (ON_POLICY, "popsan"): 300.0, (ON_POLICY, "mlp"): 900.0,
-                    (ON_POLICY, "ratesan"): 200.0, (ON_POLICY, "popmlp"): 800.0}
+                    (ON_POLICY, "ratesan"): 200.0, (ON_POLICY, "popmlp"): 800.0,
+                    # the successors, from one run beside PopSAN (TD3, HalfCheetah-v5, 2,000 steps of updates, one
+                    # thread; PopSAN 81.5, ILC-SAN 35.9, MDC-SAN 40.6 steps/s): their ratio to PopSAN times its rate
+                    (OFF_POLICY, "lif"): 71.4, (OFF_POLICY, "ilcsan"): 31.4, (OFF_POLICY, "mdcsan"): 35.6}
+# Proxy Target's fit (3 Adam steps of a 800-600 or 512-512 network on 256 states, and the actor on them, before every
+# critic step): PopSAN 81.5 -> 15.6 steps/s in the same run (PopSAN-LIF: 17.9)
+PROXY_SLOWDOWN = 5.2
 # A spiking actor's forward and backward grow with its timesteps T; the rest of a step (the critics, the
 # environment, the replay buffer) does not. The share of a T = 5 step's time that does not grow with T,
 # measured here (TD3 on Hopper-v5, 4,000 steps at T = 5, 15 and 25, one thread on the 2-core machine; PopSAN
@@ -168,8 +174,9 @@ class Task:
 
     def config(self) -> TrainConfig:
         opts = dict(self.options)
-        if "hidden" in opts:
-            opts["hidden"] = tuple(opts["hidden"])
+        for name in SIZES:
+            if name in opts:
+                opts[name] = tuple(opts[name])
         return make_config(opts.pop("algo", "td3"), opts.pop("actor", "popsan"), opts.pop("env", "Pendulum-v1"), **opts)
 
     def train_args(self) -> list[str]:
@@ -285,8 +292,8 @@ def expand(spec: dict) -> list[Task]:
         loihi = row.pop("loihi", None)
         heldout = row.pop("heldout", spec.get("post", {}).get("heldout"))  # a row's own, or [post]'s for every row
         check_post_steps(row_name, conv, loihi, heldout)
-        axes = {**{k: v for k, v in grid.items()}, **{k: v for k, v in row.items() if isinstance(v, list) and k != "hidden"}}
-        fixed = {**shared, **{k: v for k, v in row.items() if not (isinstance(v, list) and k != "hidden")}}
+        axes = {**{k: v for k, v in grid.items()}, **{k: v for k, v in row.items() if isinstance(v, list) and k not in SIZES}}
+        fixed = {**shared, **{k: v for k, v in row.items() if not (isinstance(v, list) and k not in SIZES)}}
         for k in list(axes) + list(fixed):
             if k not in FIELDS or not FIELDS[k].metadata["cli"]:
                 raise UsageError(f"{k!r} in row {row_name!r} is not a train option (see python -m popsan_lite train --help)")
@@ -426,6 +433,8 @@ def estimate_seconds(task: Task) -> float:
         rate /= share + (1 - share) * cfg.timesteps / 5
     if cfg.uses("encoding") and cfg.encoding == "probabilistic":
         rate /= PROBABILISTIC_SLOWDOWN
+    if cfg.uses("target") and cfg.target == "proxy":
+        rate /= PROXY_SLOWDOWN
     rate /= spec.price_factor
     post = sum(POST_SECONDS_PER_EPISODE["convert"] * c.episodes for c in task.convert)
     post += POST_SECONDS_PER_EPISODE["loihi"] * task.loihi if task.loihi else 0.0
