@@ -25,6 +25,7 @@ from .rl.policy import load_run
 from .rl.provenance import provenance
 from .rl.runs import load_checkpoint, output_file, save_checkpoint
 from .rl.spec import actor_kind, actors_that, algorithm, algorithms_that
+from .snn.ilcsan import ILCSAN
 from .snn.networks import MLPActor
 from .study import bench, conversion
 
@@ -121,12 +122,15 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
         raise UsageError("--inferences sets how many inferences SANA-FE simulates; add --backend sanafe, or leave it out")
     if inferences is not None and inferences < 1:
         raise UsageError(f"--inferences must be at least 1, got {inferences}")
+    pol = load_run(run_dir, policy)
+    net, post = deployed_popsan(pol, "energy", encoder)
+    if backend != "opcount" and isinstance(net, ILCSAN):
+        raise UsageError(f"--backend {backend} maps PopSAN's feed-forward layers; {run_dir} is an ILC-SAN run, whose "
+                         "intra-layer synapses only the op-count model simulates: leave --backend out")
     try:
         backends.require(backend)
     except ImportError as exc:
         raise UsageError(str(exc)) from None
-    pol = load_run(run_dir, policy)
-    net, post = deployed_popsan(pol, "energy", encoder)
     cfg, spec = pol.cfg, pol.spec
     sim = loihi.LoihiPopSAN(net, seed=cfg.seed)
     recorded = []  # the encoder spikes of every inference, for the second model
@@ -144,7 +148,7 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
     torch.set_num_threads(1)
     rates = bench.single_inference_rates(net, MLPActor(spec.obs_dim, spec.act_dim, cfg.hidden), seconds)
     modelled = [
-        {"method": "PopSAN", "model": "Loihi op counts x Davies et al. 2018",
+        {"method": actor_kind(cfg.actor).title, "model": "Loihi op counts x Davies et al. 2018",
          "uJ_per_inference": round(popsan_uj["total"], 3),
          "breakdown_uJ": {k: round(v, 3) for k, v in popsan_uj.items() if k != "total"}},
         {"method": "DNN", "model": "fp32 MACs x Horowitz 2014 (arithmetic only)",
@@ -309,6 +313,10 @@ def export_nir_run(run_dir, out, policy: str = "best", dt: float = nir.DEFAULT_D
     output_file(out, "export-nir OUT", force)
     pol = load_run(run_dir, policy)
     net, _ = pol.popsan("export-nir")
+    if isinstance(net, ILCSAN):
+        raise UsageError(f"{run_dir} is an ILC-SAN run: export-nir writes PopSAN's feed-forward layers, and ILC-SAN's "
+                         "intra-layer (recurrent) synapses and membrane readout are not exported to NIR yet; loihi and "
+                         "energy deploy it")
     return {"written": str(nir.export_nir(net, out, dt)), "layers": len(net.snn.layers), "dt_seconds": dt,
             **pol.describe(),
             "host": "population encoder and decoder stay on the host (graph metadata 'popsan_lite')"}
@@ -327,7 +335,8 @@ def episode_activity(run_dir, episodes: int = 3, policy: str = "best") -> dict:
         done = False
         while not done:
             a, spikes = net(pol.observe(obs), return_spikes=True)
-            out = spikes[f"layer{len(net.snn.layers)}"].mean(0)[0]  # firing rate of every output neuron
+            last = max((k for k in spikes if k.startswith("layer")), key=lambda k: int(k[5:]))  # the output layer
+            out = spikes[last].mean(0)[0]  # firing rate of every output neuron
             act = post(a[0].numpy())
             rates.append(out.view(net.act_dim, -1).numpy())
             actions.append(act)

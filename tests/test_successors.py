@@ -272,6 +272,71 @@ def test_successor_options_are_refused_in_one_sentence(argv, message, tmp_path, 
     assert message in err and "Traceback" not in err and err.count("\n") == 1
 
 
+def dyadic_ilcsan(connections, readout, seed=0):
+    """An ILC-SAN whose weights are multiples of 1/64 (sums exact in float), driven hard enough to fire."""
+    torch.manual_seed(seed)
+    net = ILCSAN(5, 2, hidden=(32, 32), connections=connections, readout=readout).double()
+    with torch.no_grad():
+        for layer in [*net.snn.layers, net.out]:
+            layer.fc.weight.mul_(4).copy_(torch.round(layer.fc.weight * 64) / 64)
+            layer.fc.bias.add_(0.1).copy_(torch.round(layer.fc.bias * 64) / 64)
+        for p in (net.out.conn_weight, net.out.conn_bias):
+            if p is not None:
+                p.copy_(torch.round(p * 64) / 64)
+    return net
+
+
+@pytest.mark.parametrize("connections", ["intra", "no-lateral", "lateral", "none"])
+@pytest.mark.parametrize("readout", ["last-mem", "max-mem", "mean-mem"])
+def test_ilcsan_on_the_chip_with_every_effect_off_is_the_float_network(connections, readout):
+    """The intra-layer synapses as recurrent chip synapses (one step of delay, as a spike of step t - 1 needs), the
+    membrane computed on the host from the output spikes: with every chip effect off, the same spikes and actions
+    as the float ILC-SAN; with the pipelined delays and the stagger on, still the same."""
+    import numpy as np
+
+    from popsan_lite.neuromorphic.loihi import LoihiOptions, LoihiPopSAN
+    net = dyadic_ilcsan(connections, readout)
+    s = torch.randn(64, 5, dtype=torch.float64) * 1.5
+    with torch.no_grad():
+        a, spikes = net(s, return_spikes=True)
+    assert 0.05 < float(spikes["layer3"].mean()) < 0.95
+    for options in (LoihiOptions.float_reference(), LoihiOptions(False, False, False, True, False, True)):
+        out = LoihiPopSAN(net, options).run(s.numpy())
+        for k, spikes_k in enumerate(out["layers"]):
+            assert np.array_equal(spikes_k, spikes[f"layer{k + 1}"].numpy()), (options, k)
+        assert np.allclose(out["actions"], a.numpy(), rtol=0, atol=1e-12)
+
+
+def test_ilcsan_chip_counts_its_intra_layer_synapses():
+    """Undelayed: every output spike of steps 1..T-1 costs one synaptic operation per non-zero intra-layer weight it
+    reaches, on top of the feed-forward and bias counts."""
+    import numpy as np
+
+    from popsan_lite.neuromorphic.loihi import LoihiOptions, LoihiPopSAN
+    net = dyadic_ilcsan("intra", "last-mem", seed=1)
+    sim = LoihiPopSAN(net, LoihiOptions(quantize=True, integer_decay=True, bit_widths=True, delays=False,
+                                        integer_encoder=True))
+    s = np.random.default_rng(0).normal(size=(16, 5))
+    out = sim.run(s)
+    x, layers = out["input"], out["layers"]
+    ff = int(x.sum((0, 1)) @ sim.fan_out[0]) + sum(int(layers[k].sum((0, 1)) @ sim.fan_out[k + 1]) for k in range(2))
+    bias = 5 * 16 * sum(sim.bias_fan_out)
+    rec = int(layers[2][:-1].sum((0, 1)) @ sim.rec_fan_out[2])
+    assert rec > 0 and sim.counters.synaptic_ops == ff + bias + rec
+
+
+def test_ilcsan_deploys_and_says_what_it_does_not_export(tmp_path, capsys):
+    train(make_config("td3", "ilcsan", "Pendulum-v1", **{**TINY, "steps": 200}), tmp_path / "ilc", progress=False)
+    assert main(["loihi", str(tmp_path / "ilc"), "--episodes", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["layer_scales"]) == 3 and out["loihi"]["mean_return"] < 0
+    assert main(["export-nir", str(tmp_path / "ilc"), str(tmp_path / "x.nir")]) == 2
+    assert "intra-layer (recurrent) synapses and membrane readout are not exported to NIR yet" in capsys.readouterr().err
+    assert main(["energy", str(tmp_path / "ilc"), "--backend", "sanafe"]) == 2
+    assert "only the op-count model simulates" in capsys.readouterr().err
+    assert not (tmp_path / "x.nir").exists()
+
+
 def test_what_does_not_deploy_says_why(tmp_path, capsys):
     cfg = make_config("td3", "mdcsan", "Pendulum-v1", **{**TINY, "steps": 200})
     train(cfg, tmp_path / "mdc", progress=False)
@@ -355,3 +420,50 @@ def test_events_command_on_every_spiking_design(tmp_path, capsys):
     train(make_config("td3", "mlp", "Pendulum-v1", **{**TINY, "steps": 200}), tmp_path / "mlp", progress=False)
     assert main(["events", str(tmp_path / "mlp")]) == 2
     assert "a deep actor; events counts the events of a spiking actor" in capsys.readouterr().err
+
+
+class Crash(Exception):
+    pass
+
+
+@pytest.mark.parametrize("actor, extra", [("popsan", {"target": "proxy"}), ("mdcsan", {})])
+def test_a_successor_resumed_after_a_crash_equals_an_uninterrupted_run(actor, extra, tmp_path, monkeypatch):
+    """The proxy, its optimiser and the draws of its own minibatches are in the checkpoint: a crashed Proxy Target
+    run resumes to exactly the progress of an uninterrupted one (and so does a run of a new actor kind)."""
+    import csv
+
+    from popsan_lite.rl.runs import Run
+    cfg = dict(TINY, steps=600, eval_every=200, **extra)
+    train(make_config("td3", actor, "Pendulum-v1", **cfg), tmp_path / "full", progress=False)
+    original = Run.advance
+
+    def advance(self, n=1):
+        original(self, n)
+        if self.step >= 333:
+            raise Crash
+    monkeypatch.setattr(Run, "advance", advance)
+    with pytest.raises(Crash):
+        train(make_config("td3", actor, "Pendulum-v1", **cfg), tmp_path / "cut", progress=False)
+    monkeypatch.setattr(Run, "advance", original)
+    train(None, tmp_path / "cut", resume=True, progress=False)
+    rows = {k: [r[:4] for r in csv.reader(open(tmp_path / k / "progress.csv"))] for k in ("full", "cut")}
+    assert rows["cut"] == rows["full"] and len(rows["full"]) == 4
+
+
+def test_popsan_lif_single_observation_path_equals_the_network():
+    """The NumPy path that acts during training folds the current's decay into a matrix of d_c powers; with
+    d_c = 0 it is the identity (0^0 = 1 on the diagonal, nothing below), and the actions equal the network's."""
+    import numpy as np
+
+    from popsan_lite.snn.inference import NumpyPopSAN
+    torch.manual_seed(7)
+    net = PopSAN(4, 2, hidden=(32, 32), d_c=0.0)
+    fast = NumpyPopSAN(net)
+    assert np.array_equal(fast.L, np.eye(5, dtype=np.float32))
+    s = torch.randn(20, 4)
+    with torch.no_grad():
+        want = net(s).numpy()
+    got = np.stack([fast(x.numpy()) for x in s])
+    assert np.allclose(got, want, atol=1e-5)
+    with pytest.raises(ValueError, match="NumpyPopSAN copies a PopSAN, not a MDCSAN"):
+        NumpyPopSAN(MDCSAN(4, 2, hidden=(8,)))

@@ -51,7 +51,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 
+from ..snn.ilcsan import ILCSAN, membrane_readout
 from ..snn.inference import calls_per_second
 from ..snn.networks import PopSAN
 from ..snn.neurons import check_hard_reset
@@ -90,18 +92,22 @@ class MappedLayer:
     bias: np.ndarray  # (out,), weight of the bias neuron's connection
     threshold: float
     scale: float
+    recurrent: np.ndarray | None = None  # (out, out): ILC-SAN's intra-layer synapses, from the layer's own spikes
 
     @property
     def weight(self) -> np.ndarray:
         return self.w_exc + self.w_inh
 
 
-def map_layer(W: np.ndarray, b: np.ndarray, v_th: float) -> MappedLayer:
-    """The reference mapping: per-layer scale to 8 bits, truncation, integer threshold."""
-    scale = WEIGHT_MAX / max(np.abs(W).max(), np.abs(b).max())
+def map_layer(W: np.ndarray, b: np.ndarray, v_th: float, recurrent: np.ndarray | None = None) -> MappedLayer:
+    """The reference mapping: per-layer scale to 8 bits, truncation, integer threshold. ILC-SAN's ``recurrent``
+    weights share the layer's scale (they add into the same current), so they enter its maximum."""
+    big = max(np.abs(W).max(), np.abs(b).max(), 0.0 if recurrent is None else np.abs(recurrent).max())
+    scale = WEIGHT_MAX / big
     q = np.trunc(np.clip(W * scale, -WEIGHT_MAX, WEIGHT_MAX)).astype(np.int64)
     bq = np.trunc(np.clip(b * scale, -WEIGHT_MAX, WEIGHT_MAX)).astype(np.int64)
-    return MappedLayer(np.maximum(q, 0), np.minimum(q, 0), bq, float(np.trunc(v_th * scale)), float(scale))
+    rq = None if recurrent is None else np.trunc(np.clip(recurrent * scale, -WEIGHT_MAX, WEIGHT_MAX)).astype(np.int64)
+    return MappedLayer(np.maximum(q, 0), np.minimum(q, 0), bq, float(np.trunc(v_th * scale)), float(scale), rq)
 
 
 def integer_decay(x: np.ndarray, d: int) -> np.ndarray:
@@ -169,12 +175,21 @@ class LoihiPopSAN:
         self.du = round(DECAY_UNITY * (1 - self.d_c))  # 2048
         self.dv = round(DECAY_UNITY * (1 - self.d_v))  # 1024
         self.layers = []
-        for layer in net.snn.layers:
-            W, b = f64(layer.fc.weight), f64(layer.fc.bias)
+        self.readout_mode = net.readout if isinstance(net, ILCSAN) else None  # ILC-SAN: the membrane, on the host
+        for layer in [*net.snn.layers, *([net.out] if isinstance(net, ILCSAN) else [])]:
+            W, b, rec = f64(layer.fc.weight), f64(layer.fc.bias), None
+            if isinstance(net, ILCSAN) and layer is net.out:  # the intra-layer synapses, block-diagonal per action
+                if layer.conn_bias is not None:
+                    b = b + f64(layer.conn_bias)  # the two biases add into the same current at every step
+                if layer.conn_weight is not None:
+                    blocks = f64(layer.conn_weight * layer.mask)
+                    rec = np.zeros((W.shape[0], W.shape[0]))
+                    for j, block in enumerate(blocks):
+                        rec[j * layer.pop:(j + 1) * layer.pop, j * layer.pop:(j + 1) * layer.pop] = block
             if self.opt.quantize:
-                self.layers.append(map_layer(W, b, self.v_th))
+                self.layers.append(map_layer(W, b, self.v_th, rec))
             else:
-                self.layers.append(MappedLayer(np.maximum(W, 0), np.minimum(W, 0), b, self.v_th, 1.0))
+                self.layers.append(MappedLayer(np.maximum(W, 0), np.minimum(W, 0), b, self.v_th, 1.0, rec))
         self.dec_w, self.dec_b = f64(net.decoder.weight), f64(net.decoder.bias)
         self.act_dim, self.out_pop = net.decoder.act_dim, net.decoder.pop
         self.output, self.act_limit = net.output, net.act_limit
@@ -183,6 +198,8 @@ class LoihiPopSAN:
         self.fan_out = [np.full(l.weight.shape[1], l.weight.shape[0]) if count_zero_weights
                         else np.count_nonzero(l.weight, axis=0) for l in self.layers]
         self.bias_fan_out = [l.bias.size if count_zero_weights else int(np.count_nonzero(l.bias)) for l in self.layers]
+        self.rec_fan_out = [None if l.recurrent is None else np.full(l.recurrent.shape[1], l.recurrent.shape[0])
+                            if count_zero_weights else np.count_nonzero(l.recurrent, axis=0) for l in self.layers]
 
     # -- host and embedded core --------------------------------------------------------------
     def encode(self, s: np.ndarray) -> np.ndarray:
@@ -209,14 +226,21 @@ class LoihiPopSAN:
         return out
 
     # -- one compartment update --------------------------------------------------------------
-    def _step(self, layer: MappedLayer, state, x: np.ndarray, bias: bool = True):
+    def _step(self, layer: MappedLayer, state, x: np.ndarray, bias: bool = True, rec: np.ndarray | None = None):
+        """One chip step of ``layer``; ``rec``: the layer's own spikes of the step before, through its intra-layer
+        synapses (ILC-SAN)."""
         u, v = state
         b = layer.bias if bias else 0  # after its window the layer's bias neuron is silent
         if self.opt.quantize:
-            inp = (x.astype(np.int64) @ layer.weight.T + b) << MSB_SHIFT
+            inp = x.astype(np.int64) @ layer.weight.T + b
+            if rec is not None:
+                inp = inp + rec.astype(np.int64) @ layer.recurrent.T
+            inp = inp << MSB_SHIFT
             thr = int(layer.threshold) << MSB_SHIFT
         else:
             inp, thr = x @ layer.weight.T + b, layer.threshold
+            if rec is not None:
+                inp = inp + rec @ layer.recurrent.T
         exact_ints = self.opt.quantize and self.opt.integer_decay
         u = (integer_decay(u, self.du) if exact_ints else u * self.d_c) + inp
         if self.opt.bit_widths:
@@ -238,11 +262,13 @@ class LoihiPopSAN:
         dtype = np.int64 if (self.opt.quantize and self.opt.integer_decay) else float
         return np.zeros((batch, n), dtype=dtype), np.zeros((batch, n), dtype=dtype)
 
-    def _count(self, k: int, x: np.ndarray, o: np.ndarray, bias: bool = True) -> None:
+    def _count(self, k: int, x: np.ndarray, o: np.ndarray, bias: bool = True, rec: np.ndarray | None = None) -> None:
         """Layer k stepped once on input spikes x (B, N_in), emitting o (B, N_k); ``bias``: its bias
-        neuron spiked in this step (inside the layer's window)."""
+        neuron spiked in this step (inside the layer's window); ``rec``: its own previous spikes (ILC-SAN)."""
         c = self.counters
         c.synaptic_ops += int(x.sum(0) @ self.fan_out[k]) + bias * x.shape[0] * self.bias_fan_out[k]
+        if rec is not None:
+            c.synaptic_ops += int(rec.sum(0) @ self.rec_fan_out[k])
         c.spikes += bias * x.shape[0]  # the bias neuron's spike
         fired = int(o.sum())
         c.neuron_updates_active += fired  # the LIF neurons that fired in this step
@@ -255,6 +281,8 @@ class LoihiPopSAN:
             c.spikes += fired  # delivered on the chip to the next layer
         else:
             c.output_spikes += fired  # read out by the host
+            if self.layers[k].recurrent is not None:
+                c.spikes += fired  # and delivered within the population (ILC-SAN's intra-layer synapses)
 
     # -- the chip ------------------------------------------------------------------------
     def run(self, s, spikes: np.ndarray | None = None) -> dict:
@@ -276,8 +304,9 @@ class LoihiPopSAN:
             for t in range(T):
                 x = x_enc[t]
                 for k, layer in enumerate(self.layers):
-                    states[k], x = self._step(layer, states[k], x)
-                    self._count(k, trains[k - 1][t] if k else x_enc[t], x)
+                    rec = trains[k][t - 1] if layer.recurrent is not None and t > 0 else None
+                    states[k], x = self._step(layer, states[k], x, rec=rec)
+                    self._count(k, trains[k - 1][t] if k else x_enc[t], x, rec=rec)
                     trains[k][t] = x
         else:  # chip time: every spike is delivered one step later through a buffer
             sent = [np.zeros((B, x_enc.shape[2]))] + [np.zeros((B, l.bias.size)) for l in self.layers]
@@ -289,14 +318,15 @@ class LoihiPopSAN:
                     # what it emits in the output window [K, K+T) is what counts
                     start = k + 1 if self.opt.stagger else 0
                     window = not self.opt.stagger or start <= tau < start + T
+                    rec = chip[k][tau - 1] if layer.recurrent is not None and tau > 0 else None  # one step's delay
                     if window:
-                        states[k], o = self._step(layer, states[k], arriving[k])
-                        self._count(k, arriving[k], o)
+                        states[k], o = self._step(layer, states[k], arriving[k], rec=rec)
+                        self._count(k, arriving[k], o, rec=rec)
                     elif self.count_every_step and tau >= start:
                         # after its window the chip keeps servicing the layer: what is left of its
                         # current may still fire it (nothing reads those spikes, but they cost)
-                        states[k], o = self._step(layer, states[k], arriving[k], bias=False)
-                        self._count(k, arriving[k], o, bias=False)
+                        states[k], o = self._step(layer, states[k], arriving[k], bias=False, rec=rec)
+                        self._count(k, arriving[k], o, bias=False, rec=rec)
                     else:
                         o = np.zeros((B, layer.bias.size))
                     slot = tau - start if self.opt.stagger else tau - K
@@ -307,6 +337,8 @@ class LoihiPopSAN:
             if self.count_every_step:  # the last step's spikes still reach their synapses (processed as
                 for k in range(1, K):   # they are sent); the next layer would integrate them later
                     self.counters.synaptic_ops += int(sent[k].sum(0) @ self.fan_out[k])
+                if self.layers[-1].recurrent is not None:  # and the output layer's, its own population
+                    self.counters.synaptic_ops += int(sent[K].sum(0) @ self.rec_fan_out[-1])
         c = self.counters
         c.inferences += B
         if self.count_every_step:  # every compartment, every chip step: relays, bias neurons, LIF neurons
@@ -315,8 +347,20 @@ class LoihiPopSAN:
             compartments = x_enc.shape[2] + K + sum(l.bias.size for l in self.layers)
             c.neuron_updates_inactive += B * steps * compartments - (c.neuron_updates_active - active_before)
         counts = trains[-1].sum(0)
-        return {"actions": self.decode(counts), "counts": counts, "input": x_enc, "layers": trains,
+        return {"actions": self.readout(trains[-1]), "counts": counts, "input": x_enc, "layers": trains,
                 "chip_steps": chip if self.opt.delays else None}
+
+    def readout(self, train: np.ndarray) -> np.ndarray:
+        """The output layer's spikes over the window (T, B, act_dim * out_pop) -> actions, on the host: PopSAN's
+        decoder on the counts, or ILC-SAN's membrane (V_t = V_(t-1) + W_d o_t + b_d, computed exactly on the host
+        from the spikes it receives anyway, rather than in a chip compartment whose 24-bit voltage and 8-bit
+        weights would round it), read as its readout mode says."""
+        if self.readout_mode is None:
+            return self.decode(train.sum(0))
+        T, B = train.shape[:2]
+        per_step = (train.reshape(T, B, self.act_dim, self.out_pop) * self.dec_w).sum(-1) + self.dec_b
+        m = membrane_readout(torch.from_numpy(np.cumsum(per_step, 0)), self.readout_mode).numpy()
+        return self.act_limit * np.tanh(m) if self.output == "tanh" else m
 
     def decode(self, counts: np.ndarray) -> np.ndarray:
         """Output spike counts (B, act_dim * out_pop) over the window -> actions, on the host in full precision."""

@@ -88,11 +88,9 @@ LIF = ActorKind("lif", "PopSAN-LIF", "PopSAN with plain LIF neurons, no current 
                 options=SPIKING_OPTIONS | POPULATION_OPTIONS | {"encoding"},
                 defaults={"actor_lr": learning_rate(1e-4, 5e-6), **PROXY_LIF})
 ILC_SAN = ActorKind("ilcsan", "ILC-SAN", "PopSAN with intra-layer connections and a membrane readout (Chen et al. 2024)",
-                    _ilcsan, spiking=True, population=True,
+                    _ilcsan, spiking=True, population=True, deploys=True,
                     options=SPIKING_OPTIONS | POPULATION_OPTIONS | {"connections", "readout"},
-                    defaults={"actor_lr": learning_rate(1e-4, 5e-6), **PROXY_CLIF},
-                    not_deployable="ILC-SAN's recurrent output synapses and membrane readout are not mapped onto the "
-                                   "chip or into NIR yet")
+                    defaults={"actor_lr": learning_rate(1e-4, 5e-6), **PROXY_CLIF})
 MDC_SAN = ActorKind("mdcsan", "MDC-SAN", "population currents into second-order dynamic neurons (Zhang et al. 2022)",
                     _mdcsan, spiking=True, population=True,
                     options=frozenset({"timesteps", "detach_reset"}) | POPULATION_OPTIONS,

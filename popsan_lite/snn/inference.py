@@ -32,6 +32,8 @@ class NumpyPopSAN:
     """``NumpyPopSAN(popsan)(s) -> action``: one normalised observation (obs_dim,) -> (act_dim,)."""
 
     def __init__(self, net: PopSAN):
+        if not isinstance(net, PopSAN):
+            raise ValueError(f"NumpyPopSAN copies a PopSAN, not a {type(net).__name__}; run the network itself")
         if net.encoder.encoding != "deterministic":
             raise ValueError("NumpyPopSAN supports deterministic encoding only; use PopSAN itself "
                              "for probabilistic encoding")

@@ -22,6 +22,7 @@ from ..rl.spec import algorithm
 from ..rl.td3 import TD3
 from ..rl.train import train
 from ..snn.inference import NumpyPopSAN, calls_per_second, numpy_policy
+from ..snn.networks import PopSAN
 
 # (algo, actor, env, steps, level, extra options). Off-policy: warm-up shortened to 1,000 random
 # steps for these small budgets; otherwise the paper's hyperparameters.
@@ -92,7 +93,8 @@ def single_inference_rates(popsan, mlp, seconds: float) -> dict:
         mlp_rate = calls_per_second(lambda: mlp(one), seconds)
         popsan_torch_rate = calls_per_second(lambda: popsan(one), seconds)
     fast = numpy_policy(popsan)
-    kind = "numpy" if isinstance(fast, NumpyPopSAN) else "torch (probabilistic encoding has no NumPy path)"
+    kind = ("numpy" if isinstance(fast, NumpyPopSAN) else "torch (probabilistic encoding has no NumPy path)"
+            if isinstance(popsan, PopSAN) else f"torch ({type(popsan).__name__} has no NumPy path)")
     return {"dnn_torch": round(mlp_rate), "popsan_torch": round(popsan_torch_rate),
             "popsan_single_observation_path": round(calls_per_second(lambda: fast(one[0].numpy()), seconds)),
             "popsan_single_observation_path_kind": kind}
