@@ -398,11 +398,15 @@ def _grade(p, argv):
     p.add_argument("--seed", type=int, required=True,
                    help="the lecturer's seed of the graded cases (keep it out of the students' copies)")
     p.add_argument("--out", default=None, help="where grades.csv and feedback.csv go (default: the submissions folder)")
-    p.add_argument("--timeout", type=float, default=120.0, help="seconds allowed per submitted notebook")
+    p.add_argument("--timeout", type=float, default=60.0,
+                   help="seconds allowed per exercise (a function that loops forever loses that exercise only)")
+    p.add_argument("--no-sandbox", action="store_true",
+                   help="run submissions without bubblewrap (still in their own process, with its limits): only "
+                        "on a machine or container meant for running untrusted code")
 
     def run(args):
         from .course.grading import format_table, grade_folder
-        result = grade_folder(args.submissions, args.seed, args.out, args.timeout)
+        result = grade_folder(args.submissions, args.seed, args.out, args.timeout, sandbox=not args.no_sandbox)
         print(format_table(result))
         print(f"grades: {result['grades']}\nfeedback: {result['feedback']}")
     return run
@@ -414,7 +418,7 @@ def _nbgrader(p, argv):
     p.add_argument("--seed", type=int, required=True,
                    help="the lecturer's seed of the hidden tests' cases (keep it out of the students' copies)")
     p.add_argument("--notebooks", default=None,
-                   help="comma-separated notebook numbers (default: all twelve), e.g. 01,02")
+                   help="comma-separated notebook numbers (default: all), e.g. 01,02")
     p.add_argument("--force", action="store_true", help="overwrite a source written before")
 
     def run(args):
@@ -427,7 +431,7 @@ def _nbgrader(p, argv):
     return run
 
 
-@command("notebooks", "copy the twelve notebooks and the course guide into a folder (for an installed package)")
+@command("notebooks", "copy the notebooks and the course guide into a folder (for an installed package)")
 def _notebooks(p, argv):
     p.add_argument("dest", help="the folder to copy them into (made if missing)")
     p.add_argument("--force", action="store_true", help="overwrite notebooks already there")

@@ -1,6 +1,8 @@
 """Every exercise checker passes the reference solution on any seed, fails the starter (not done
 yet) and fails the typical mistakes, each parameter hard-coded among them, each with its one
 intended sentence."""
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -8,20 +10,8 @@ import torch
 from popsan_lite.course import exercises as ex
 from popsan_lite.course.exercises import ExerciseError, solution
 
-CASES = [("01.lif_step", ex.check_lif_step), ("01.firing_count", ex.check_firing_count),
-         ("02.pseudo_gradient", ex.check_pseudo_gradient), ("02.bptt_step", ex.check_bptt_step),
-         ("03.gaussian_field", ex.check_gaussian_field), ("03.deterministic_encoder", ex.check_deterministic_encoder),
-         ("04.target_action", ex.check_target_action), ("04.td3_target", ex.check_td3_target),
-         ("05.squashed_log_prob", ex.check_squashed_log_prob), ("06.gae", ex.check_gae),
-         ("07.conversion_factors", ex.check_conversion_factors), ("08.l2_separation", ex.check_l2_separation),
-         ("10.integer_decay", ex.check_integer_decay), ("10.weight_mapping", ex.check_weight_mapping),
-         ("11.synaptic_ops", ex.check_synaptic_ops), ("09.kde_at", ex.check_kde_at),
-         ("12.standard_error", ex.check_standard_error), ("05.soft_q_target", ex.check_soft_q_target),
-         ("06.clipped_surrogate", ex.check_clipped_surrogate), ("07.ratesan_probabilities", ex.check_ratesan_probabilities),
-         ("08.population_decoder", ex.check_population_decoder), ("09.standardise", ex.check_standardise),
-         ("11.compartment_updates", ex.check_compartment_updates), ("12.welch_t", ex.check_welch_t),
-         ("04.polyak_average", ex.check_polyak_average), ("05.squashed_sample", ex.check_squashed_sample),
-         ("06.bootstrap_values", ex.check_bootstrap_values), ("07.choose_and_report", ex.check_choose_and_report)]
+# every checker, from the registry: a new exercise is its checker (course/exercises.CHECKERS) and its solution
+CASES = sorted(ex.CHECKERS.items())
 # the find-the-bug exercises: the notebook's starter runs, and its checker names the bug it hides
 BUGS = [("04.polyak_average", "the weights are swapped: polyak"),
         ("05.squashed_sample", "no gradient reaches mu or log_std: Normal.sample"),
@@ -253,3 +243,117 @@ def test_feedback_names_the_actual_mistake():
         return (a.mean() - b.mean()) / np.sqrt(sp * (1 / len(a) + 1 / len(b)))
     with pytest.raises(ExerciseError, match="pooled"):
         ex.check_welch_t(pooled)
+
+
+def _dn_solution():
+    return solution("13.dn_step")
+
+
+NB13_WRONG = [
+    ("13.proxy_loss", lambda p, a: ((p - a.detach()) ** 2).sum(), "it gave"),  # a sum, not a mean
+    ("13.proxy_loss", lambda p, a: ((p - a.detach()) ** 2).sum(-1).mean(), "it gave"),  # Eq. 8 per state, not the code's
+    ("13.proxy_loss", lambda p, a: ((p - a) ** 2).mean(), "a gradient reached actor_actions"),
+    ("13.proxy_loss", lambda p, a: torch.tensor(float(((p - a).detach() ** 2).mean())), "no gradient flows from it"),
+    ("13.membrane_readout", lambda v, r: v[-1] if r == "last-mem" else v.mean(0) if r == "mean-mem" else v.max(0).values,
+     "membrane_readout('max-mem')"),
+    ("13.membrane_readout", lambda v, r: v.sum(0) if r == "mean-mem" else solution("13.membrane_readout")(v, r),
+     "membrane_readout('mean-mem')"),
+    ("13.dn_step", lambda c, v, u, o, x: (*_dn_solution()(c, v, u, o, x)[:3], (_dn_solution()(c, v, u, o, x)[1] > 0.5)),
+     "o came back as torch.bool"),
+    ("13.dn_step", lambda c, v, u, o, x: (*_dn_solution()(c, v, u, o, x)[:3],
+                                          (_dn_solution()(c, v, u, o, x)[1] > 0.5).double()), "no gradient reaches the input"),
+]
+
+
+@pytest.mark.parametrize("name, wrong, symptom", NB13_WRONG, ids=[f"{n}-{i}" for i, (n, _, _) in enumerate(NB13_WRONG)])
+def test_notebook_13_checkers_fail_the_typical_wrong_answers_naming_the_symptom(name, wrong, symptom):
+    with pytest.raises(ExerciseError, match=re.escape(symptom)):
+        ex.CHECKERS[name](wrong, 0)
+
+
+def test_the_dynamic_neuron_checker_names_the_wrong_update_order():
+    from popsan_lite.snn.neurons import spike
+
+    def new_v_in_u(c, v, u, o, x):  # U updated from the new V instead of V'
+        c = 0.5 * c + x
+        v, u = v * (1 - o) + o * 0.021, u + o * 0.132
+        v = v + (v * v - v - u + c)
+        u = u + (-0.172 * v - 0.529 * u)
+        return c, v, u, spike(v)
+    with pytest.raises(ExerciseError, match=r"dn_step: u of neuron \d+ is .*, expected"):
+        ex.CHECKERS["13.dn_step"](new_v_in_u, 0)
+
+
+# -- answers a tester handed in that the checkers used to pass ------------------------------------------------
+def _detached_surrogate(logp, logp_old, adv, clip):
+    rho = torch.exp(logp - logp_old)  # the value is right; the unclipped term passes no gradient
+    return -torch.min(rho.detach() * adv, rho.clamp(1 - clip, 1 + clip) * adv).mean()
+
+
+def _fully_detached_surrogate(logp, logp_old, adv, clip):
+    rho = torch.exp(logp - logp_old).detach()
+    return -torch.min(rho * adv, rho.clamp(1 - clip, 1 + clip) * adv).mean()
+
+
+def _float_surrogate(logp, logp_old, adv, clip):
+    return torch.tensor(float(_sol("06.clipped_surrogate")(logp, logp_old, adv, clip)))
+
+
+def _weight_only_scale(W, b, v_th):
+    scale = 255 / np.abs(W).max()  # ignores a bias larger than every weight
+    return (np.trunc(np.clip(W * scale, -255, 255)), np.trunc(np.clip(b * scale, -255, 255)), np.trunc(v_th * scale))
+
+
+def _short_window_encoder(A, T):  # right for T < 20, then drifts: a float32 accumulator
+    v, out = torch.zeros_like(A, dtype=torch.float32), []
+    for t in range(T):
+        v = v + A.float()
+        s = (v > 1 - 1e-3).to(A.dtype) if t < 20 else (v > 1 - 1e-3 + 0.05).to(A.dtype)
+        out.append(s)
+        v = v - s.float() * (1 - 1e-3)
+    return torch.stack(out)
+
+
+@pytest.mark.parametrize("check, wrong, message", [
+    (ex.check_clipped_surrogate, _detached_surrogate, "gradient with respect to logp is not .* is the ratio detached"),
+    (ex.check_clipped_surrogate, _fully_detached_surrogate, "no gradient flows from it to logp .was the ratio detached"),
+    (ex.check_clipped_surrogate, _float_surrogate, "no gradient flows from it to logp"),
+    (ex.check_pseudo_gradient, lambda v: (v - 0.5).abs() < 0.5, "floating-point tensor.*torch.bool tensor"),
+    (ex.check_weight_mapping, _weight_only_scale, r"the scale must fit the bias too, 255 / max\(\|W\|, \|b\|\)"),
+    (ex.check_deterministic_encoder, _short_window_encoder, "deterministic_encoder"),
+    (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * (1 - d) * (q1 + q2) / 2, "the mean of the two target critics"),
+    (ex.check_target_action, lambda mu, n, s, c, lim: _sol("04.target_action")(mu, n, 0.2 * lim / lim, 0.5, lim),
+     "sigma at 0.2, c at 0.5 are fixed in your function"),
+], ids=["half-detached-ratio", "detached-ratio", "loss-from-a-float", "boolean-pseudo-gradient", "scale-ignores-bias", "long-window",
+        "mean-of-critics", "both-noise-constants"])
+def test_answers_the_checkers_used_to_pass_now_fail_saying_why(check, wrong, message):
+    for seed in (0, 1, 2):
+        with pytest.raises(ExerciseError, match=message):
+            check(wrong, seed)
+
+
+@pytest.mark.parametrize("name, wrapper", [
+    ("06.gae", "from popsan_lite.rl.ppo import gae as library_gae\n\n\ndef gae(*args):\n    return library_gae(*args)[0]\n"),
+    ("04.target_action", "from popsan_lite.rl import td3\n\n\ndef target_action(*args):\n    return td3.target_action(*args)\n"),
+    ("13.dn_step", "from popsan_lite.snn import mdcsan\n\n\ndef dn_step(c, v, u, o, inp):\n    return mdcsan.dn_step(c, v, u, o, inp)\n"),
+])
+def test_a_one_line_wrapper_around_the_librarys_answer_loses_its_point(name, wrapper):
+    """Graded (the submission's own process hides every reference popsan_lite holds to the exercise's twin) it
+    scores 0, saying so; in a notebook the names imported above the exercise, and the popsan_lite modules imported
+    there, are hidden while its check runs."""
+    import nbformat
+
+    from popsan_lite.course.grading import check_notebook, exercise_cells, hand_in, solution_source
+    from popsan_lite.course.paths import NOTEBOOKS
+    path = next(NOTEBOOKS.glob(f"{name[:2]}_*.ipynb"))
+    nb = nbformat.read(path, as_version=4)
+    sources = {n: solution_source(n) for n in exercise_cells(nb)}
+    marks = check_notebook(hand_in(nb, {**sources, name: wrapper}), 5, timeout=30, sandbox=False)
+    twin = ex.TWINS[name].replace(":", ".")
+    assert marks[name][0] == 0 and f"it calls the library's own {twin}, the answer to this exercise" in marks[name][1]
+    assert all(points == 1 for n, (points, _) in marks.items() if n != name)
+    namespace: dict = {}
+    exec(wrapper, namespace)
+    assert ex.exercise(name, namespace[name.split(".")[1]]) is False
+    import popsan_lite.rl.ppo as ppo
+    assert ppo.gae is not None and "library_twin" not in ppo.gae.__name__  # restored after the check

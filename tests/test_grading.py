@@ -8,9 +8,13 @@ from pathlib import Path
 import nbformat
 import pytest
 
+from popsan_lite.course import sandbox
 from popsan_lite.course.grading import exercise_cells, grade_folder, hand_in, solution_source
 
+SANDBOX = sandbox.usable()  # bubblewrap is a Debian package: CI's extras step installs it
+
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
+NOTEBOOK_FILES = sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
 GRADED = ("01_lif_neuron.ipynb", "04_popsan_td3_ddpg.ipynb")
 WRONG_LIMIT = '''import torch
 
@@ -33,7 +37,7 @@ def graded(tmp_path_factory):
         partial = {"01.lif_step": solution_source("01.lif_step")} if name.startswith("01") else {
             "04.td3_target": solution_source("04.td3_target"), "04.target_action": WRONG_LIMIT}
         nbformat.write(hand_in(nb, partial), root / "partial" / name)
-    return root, grade_folder(root, seed=4242, out=root / "out")
+    return root, grade_folder(root, seed=4242, out=root / "out", sandbox=SANDBOX)
 
 
 def test_blank_scores_zero_right_scores_full_marks(graded):
@@ -63,7 +67,7 @@ def test_a_submission_that_does_not_run_costs_only_its_own_points(tmp_path):
                           "01.firing_count": solution_source("01.firing_count")})
     (tmp_path / "s").mkdir()
     nbformat.write(broken, tmp_path / "s" / GRADED[0])
-    marks = grade_folder(tmp_path, seed=1)["students"]["s"]
+    marks = grade_folder(tmp_path, seed=1, sandbox=SANDBOX)["students"]["s"]
     assert marks["01.lif_step"][0] == 0 and "SyntaxError" in marks["01.lif_step"][1]
 
 
@@ -76,9 +80,9 @@ def test_the_grade_command_says_what_is_wrong_in_one_sentence(tmp_path, read_onl
                           # before: a correct submission scored 0, grades.csv was written and the exit was 0
                           (["grade", str(tmp_path / "class"), "--seed", "-1"], "--seed must lie in [0, 2^32 - 1]"),
                           (["grade", str(tmp_path / "class"), "--seed", "1", "--timeout", "0"],
-                           "--timeout must be a positive number of seconds per notebook, got 0.0"),
+                           "--timeout must be a positive number of seconds per exercise, got 0.0"),
                           (["grade", str(tmp_path / "class"), "--seed", "1", "--timeout", "nan"],  # was a traceback
-                           "--timeout must be a positive number of seconds per notebook, got nan"),
+                           "--timeout must be a positive number of seconds per exercise, got nan"),
                           (["grade", str(tmp_path / "class"), "--seed", "1", "--out", str(read_only_dir)],
                            "grade --out"),
                           ):
@@ -94,7 +98,7 @@ def test_an_empty_or_unreadable_submission_is_graded_out_of_the_course_and_every
     (tmp_path / "garbage").mkdir()
     (tmp_path / "garbage" / GRADED[0]).write_bytes(b"\x00 not a notebook")
     (tmp_path / "garbage" / GRADED[1]).write_text("{ truncated")
-    result = grade_folder(tmp_path, seed=1)
+    result = grade_folder(tmp_path, seed=1, sandbox=SANDBOX)
     assert result["exercises"] == ["01.firing_count", "01.lif_step", "04.polyak_average", "04.target_action",
                                    "04.td3_target"]  # out of the course's exercises of the notebooks handed in
     garbage = result["students"]["garbage"]
@@ -124,13 +128,13 @@ def _sources(nb) -> list[str]:
 
 
 def test_nbgrader_generates_exactly_the_student_notebooks_and_hides_solutions_and_tests(tmp_path):
-    """``popsan_lite nbgrader`` writes the source of all twelve notebooks; ``nbgrader generate_assignment``
+    """``popsan_lite nbgrader`` writes the source of every notebook; ``nbgrader generate_assignment``
     gives back the committed student notebooks cell for cell (up to a trailing newline), with no solution and
     no hidden test in them, and the source holds the hidden tests with the lecturer's seed."""
     pytest.importorskip("nbgrader", reason="nbgrader (the grading extra) is not installed")
     from popsan_lite.course.nbgrader_course import write_course
     info = write_course(tmp_path, seed=4242)
-    assert len(info["assignments"]) == 12
+    assert len(info["assignments"]) == len(NOTEBOOK_FILES)
     solution_lines = [line.strip() for sol in sorted((NOTEBOOKS / "solutions").glob("nb*.py"))
                       for line in sol.read_text().splitlines() if line.startswith("    return ") and len(line) > 30]
     for path in sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb")):
@@ -180,8 +184,8 @@ def test_nbgrader_autograde_scores_blank_zero_partly_right_its_part_and_right_fu
 def test_the_nbgrader_command_says_what_is_wrong_in_one_sentence(tmp_path):
     from popsan_lite.course.nbgrader_course import write_course
     from popsan_lite.rl.config import UsageError
-    with pytest.raises(UsageError, match="no notebook numbered 13; the notebooks are 01, 02"):
-        write_course(tmp_path / "c", seed=1, numbers=["13"])
+    with pytest.raises(UsageError, match="no notebook numbered 99; the notebooks are 01, 02"):
+        write_course(tmp_path / "c", seed=1, numbers=["99"])
     (tmp_path / "file").write_text("")
     with pytest.raises(UsageError, match="is a file; give the folder"):
         write_course(tmp_path / "file", seed=1)

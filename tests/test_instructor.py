@@ -52,12 +52,12 @@ def same_up_to_the_last_digit(committed: str, fresh: str) -> list[str]:
 
 def test_the_think_key_is_what_the_library_computes_and_answers_every_question():
     """think_key.md regenerates (up to the last printed digit), and it holds every notebook's Think!
-    questions, verbatim and in order, each with one answer: 48 in all."""
+    questions, verbatim and in order, each with one answer: four per notebook."""
     module = load("think_key")
     fresh = module.key()
     assert same_up_to_the_last_digit((PACK / "think_key.md").read_text(), fresh) == []
     asked = {nb.name[:2]: module.questions(nb) for nb in sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))}
-    assert sum(map(len, asked.values())) == 48 and all(len(q) == 4 for q in asked.values())
+    assert len(asked) >= 13 and all(len(q) == 4 for q in asked.values())
     for qs in asked.values():
         for q in qs:
             assert f"*{q}*" in fresh, q[:60]

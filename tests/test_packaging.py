@@ -79,14 +79,15 @@ def test_notebooks_command_copies_them_and_refuses_to_overwrite(tmp_path, capsys
     from popsan_lite.cli import main
     dest = tmp_path / "my course"
     assert main(["notebooks", str(dest)]) == 0
-    assert "copied 12 notebooks and course.md" in capsys.readouterr().out
+    n = len(list((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb")))
+    assert f"copied {n} notebooks and course.md" in capsys.readouterr().out
     copied = sorted(p.name for p in dest.iterdir())
     assert copied == sorted(p.name for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb")) + ["course.md"]
     first = json.loads((dest / copied[0]).read_text())
     (dest / copied[0]).write_text("my edits")
     assert main(["notebooks", str(dest)]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"error: {dest} already holds {copied[0]} and 12 more; choose another folder, or pass --force")
+    assert err.startswith(f"error: {dest} already holds {copied[0]} and {n} more; choose another folder, or pass --force")
     assert (dest / copied[0]).read_text() == "my edits"
     assert main(["notebooks", str(dest), "--force"]) == 0
     assert json.loads((dest / copied[0]).read_text()) == first

@@ -109,7 +109,7 @@ def test_the_instructor_site_adds_a_solution_page_per_notebook(tmp_path):
         assert ("solutions/nb05" in (src / "index.md").read_text()) == flag
         assert ("instructor/lectures" in (src / "index.md").read_text()) == flag
     want = sorted(p.stem for p in (REPO / "notebooks" / "solutions").glob("nb[0-9][0-9].py"))
-    assert pages == want and len(want) == 12
+    assert pages == want and len(want) == len(list((REPO / "notebooks").glob("[0-9][0-9]_*.ipynb")))
     sol = (tmp_path / "srcTrue" / "solutions" / "nb05.md").read_text()
     assert "soft_q_target" in sol and "squashed_log_prob" in sol and "05_popsan_sac.ipynb" in sol
 

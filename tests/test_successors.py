@@ -467,3 +467,12 @@ def test_popsan_lif_single_observation_path_equals_the_network():
     assert np.allclose(got, want, atol=1e-5)
     with pytest.raises(ValueError, match="NumpyPopSAN copies a PopSAN, not a MDCSAN"):
         NumpyPopSAN(MDCSAN(4, 2, hidden=(8,)))
+
+
+def test_report_labels_name_the_target_and_only_a_changed_proxy_option():
+    from popsan_lite.study.report import variant
+    assert variant(make_config("td3", "popsan", "Pendulum-v1", target="proxy")) == "PopSAN (target=proxy)"
+    assert variant(make_config("td3", "popsan", "Pendulum-v1", target="proxy", proxy_lr=1e-3)) == \
+        "PopSAN (target=proxy, proxy_lr=0.001)"
+    assert variant(make_config("td3", "lif", "Pendulum-v1", target="proxy")) == "PopSAN-LIF (target=proxy)"
+    assert variant(make_config("td3", "ilcsan", "Pendulum-v1", readout="max-mem")) == "ILC-SAN (readout=max-mem)"

@@ -65,7 +65,7 @@ def labs_md() -> str:
            "`lab_plan.toml` and `lab_times.json`; regenerate it, never edit it by hand.", "",
            f"Run times measured {m['measured']} on {m['machine']}, torch {m['torch']} with {m['torch_threads']} threads:",
            "every notebook top to bottom in a fresh kernel at its teaching budget",
-           f"(`{m['how']}`), {m['total_seconds'] / 60:.0f} minutes for all twelve. On another machine, measure again",
+           f"(`{m['how']}`), {m['total_seconds'] / 60:.0f} minutes for all {len(m['seconds_to_run'])}. On another machine, measure again",
            "(rerun that call and update `lab_times.json`) before relying on the minutes.", ""]
     for w in p["weeks"]:
         out += [f"## Week {w['week']}: lab {' + '.join(w['lab'])}, {w['total']} of {p['lab_minutes']} minutes", ""]

@@ -1,4 +1,4 @@
-"""Writes think_key.md, the answer key to the 48 "Exercises: Think!" questions of the twelve
+"""Writes think_key.md, the answer key to the "Exercises: Think!" questions (four each) of the
 notebooks: ``python notebooks/instructor/think_key.py`` (about 20 seconds on one core).
 
 Every number in the key is computed here by popsan_lite's own functions (or read from the results
@@ -407,8 +407,50 @@ def nb12() -> list[str]:
     ]
 
 
+def nb13() -> list[str]:
+    import copy
+
+    from popsan_lite.neuromorphic.energy import event_energy_uj
+    from popsan_lite.snn.networks import MLPActor, PopSAN
+    torch.manual_seed(0)  # section 1 at the teaching budget (HIDDEN = (64, 64)): the same draws, in the same order
+    a, b = PopSAN(3, 1, hidden=(64, 64)).double(), PopSAN(3, 1, hidden=(64, 64)).double()  # float64: no count
+    MLPActor(3, 1, (64, 64)), MLPActor(3, 1, (64, 64))  # here sits within a rounding of its threshold on any CPU
+    state, mixed, patterns = torch.tensor([[0.3, -0.8, 1.1]], dtype=torch.float64), copy.deepcopy(a), []
+    with torch.no_grad():
+        for lam in torch.linspace(0, 1, 401):
+            for pm, pa, pb in zip(mixed.parameters(), a.parameters(), b.parameters()):
+                pm.copy_((1 - lam) * pa + lam * pb)
+            patterns.append(tuple(mixed(state, return_spikes=True)[1]["layer3"].sum(0)[0].int().tolist()))
+    changes = sum(p != q for p, q in zip(patterns, patterns[1:]))
+    # a HalfCheetah-sized MDC-SAN (17 x 10 inputs, 256, 256, 6 x 10 outputs, T = 5): its analog first layer, and the
+    # synaptic operations it would make if every neuron fired once per inference (biases as bias neurons)
+    n0, n1, n2, n3 = 170, 256, 256, 60
+    macs = T * n0 * n1
+    syn = n1 * n2 + n2 * n3 + T * (n1 + n2 + n3)
+    e = event_energy_uj({"synaptic_ops": syn, "neuron_updates_active": 0, "neuron_updates_inactive": 0, "spikes": 0,
+                         "dense_macs": macs})
+    return [
+        f"Computed (section 1's path at the teaching budget): the output counts change at {changes} of the path's 400 "
+        f"steps. A Polyak step moves the target 1 - rho = 0.005 of the way to the online actor, two of those steps, "
+        f"so its counts change in about {changes / 200:.0%} of the steps at that distance, and each change moves the "
+        "action by a whole spike's worth of the decoder weight over T, while between changes it drifts only with the "
+        "decoder's weights: the critics' targets jump where a deep actor's would glide.",
+        "Graded on the argument: far from the buffer the proxy extrapolates and can be wrong, but the critics are "
+        "trained on replay transitions, whose next states s' are themselves stored states (or one step from them), "
+        "so the targets are needed where the proxy was fitted; the online actor is also only trained there.",
+        "Graded on the argument: the same action needs decoder weights and bias T times smaller (the decoder "
+        "initialisation is relatively T times larger), so tanh saturates more easily early in training; the "
+        "gradient dV_T/dW_d = T fr is T times larger, a larger effective learning rate for the decoder.",
+        f"Computed (energy.event_energy_uj): the analog first layer is T x N_0 x N_1 = {macs:,} fp32 "
+        f"multiply-accumulates, {e['dense_macs']:.4f} uJ per inference at Horowitz's arithmetic alone, against "
+        f"{e['synaptic_ops']:.4f} uJ for the {syn:,} synaptic operations it would make if every neuron fired once. "
+        "Graded on the change: spike the input (PopSAN's deterministic encoder), and replace the V^2 term by what a "
+        "chip's neuron computes, which changes the neuron that was learned.",
+    ]
+
+
 SECTIONS = {"01": nb01, "02": nb02, "03": nb03, "04": nb04, "05": nb05, "06": nb06, "07": nb07, "08": nb08,
-            "09": nb09, "10": nb10, "11": nb11, "12": nb12}
+            "09": nb09, "10": nb10, "11": nb11, "12": nb12, "13": nb13}
 
 
 def questions(nb_path: Path) -> list[str]:

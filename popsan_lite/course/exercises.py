@@ -16,6 +16,7 @@ submission would be handed in.
 from __future__ import annotations
 
 import importlib.util
+import itertools
 
 import numpy as np
 import torch
@@ -24,9 +25,12 @@ from ..neuromorphic.loihi import integer_decay as reference_integer_decay
 from ..neuromorphic.loihi import map_layer
 from ..rl.ppo import gae as reference_gae
 from ..snn.coding import EPS, PopulationDecoder, deterministic_spikes
+from ..snn.ilcsan import READOUTS, membrane_readout
+from ..snn.mdcsan import THETA_R, THETA_S, THETA_U, THETA_V, dn_step
 from ..snn.neurons import D_C, D_V, V_TH, WINDOW, simulate_lif
 from ..snn.ratesan import RateSAN
 from .paths import solutions_file
+from .submission import hidden
 
 
 class ExerciseError(AssertionError):
@@ -55,14 +59,18 @@ def _call(fn, *args, what: str, returns: str | None = None):
                                 "exercise), then check this one again") from None
         raise ExerciseError(f"{what} is not done yet: replace the `raise NotImplementedError` with your code") from None
     except Exception as exc:  # the student's code crashed: say where, in one sentence
-        raise ExerciseError(f"{what} raised {type(exc).__name__}: {exc}") from None
+        kind = getattr(exc, "remote_type", type(exc).__name__)  # raised in a graded submission's own process
+        raise ExerciseError(f"{what} raised {kind}: {exc}") from None
     if returns is not None and (not isinstance(got, tuple) or len(got) != returns.count(",") + 1):
         raise ExerciseError(f"{what} must return the tuple {returns}, got {type(got).__name__}")
     return got
 
 
 def _innermost_function(exc: BaseException) -> str | None:
-    """The name of the function whose code raised ``exc`` (the last frame of its traceback)."""
+    """The name of the function whose code raised ``exc`` (the last frame of its traceback, or, raised in
+    a graded submission's process, the frame that process named)."""
+    if hasattr(exc, "raised_in"):
+        return exc.raised_in
     tb, name = exc.__traceback__, None
     while tb is not None:
         name, tb = tb.tb_frame.f_code.co_name, tb.tb_next
@@ -107,6 +115,14 @@ def _hard_coded(what: str, got, compute, params: dict, usual: dict) -> None:
         if _close(got, compute(**{**params, name: value})) and not _close(got, want):
             raise ExerciseError(f"{what}: {name} is fixed at {value} in your function; use the argument {name} "
                                 f"(here it is {params[name]:.4g})")
+    differ = [k for k, v in usual.items() if v != params[k]]
+    for size in range(2, len(differ) + 1):  # several at once, the fewest first
+        for keys in itertools.combinations(differ, size):
+            fixed = {k: usual[k] for k in keys}
+            if _close(got, compute(**{**params, **fixed})) and not _close(got, want):
+                names = ", ".join(f"{k} at {v}" for k, v in fixed.items())
+                raise ExerciseError(f"{what}: {names} are fixed in your function; use the arguments "
+                                    f"({', '.join(f'{k} = {params[k]:.4g}' for k in fixed)} here)")
 
 
 # -- notebook 01 ---------------------------------------------------------------------------------
@@ -160,6 +176,10 @@ def check_pseudo_gradient(fn, seed: int = 0) -> None:
     got = _call(fn, v.clone(), what=what)
     if _shape(got) != tuple(v.shape):
         raise ExerciseError(f"{what} must return one value per voltage, shape {tuple(v.shape)}, got {_shape(got)}")
+    if not isinstance(got, torch.Tensor) or not got.is_floating_point():
+        kind = f"a {got.dtype} tensor" if isinstance(got, torch.Tensor) else type(got).__name__
+        raise ExerciseError(f"{what} must return a floating-point tensor, the factor that multiplies a gradient in "
+                            f"BPTT; it returned {kind} (convert the comparison, e.g. .to(v.dtype))")
     if not _close(got, want):
         at_edges = _close(torch.as_tensor(got, dtype=torch.float64)[[2, 8]], torch.ones(2))
         raise ExerciseError(f"{what}: the window is open, |v - V_th| < a: z must be 0 at v = 0 and v = 1"
@@ -214,7 +234,7 @@ def check_deterministic_encoder(fn, seed: int = 0) -> None:
     what = "deterministic_encoder"
     rng = _rng(seed, 6)
     A = _t([0.0, 0.2, 0.4, 0.5, 0.999, 1.0, 0.7] + list(rng.random(int(rng.integers(1, 8)))))
-    for T in (1, 5, int(rng.integers(6, 20))):
+    for T in (1, 5, int(rng.integers(6, 20)), int(rng.integers(20, 64))):  # long windows: drift shows late
         want = deterministic_spikes(A, T)
         got = _call(fn, A.clone(), T, what=what)
         if _shape(got) != (T, A.numel()):
@@ -248,6 +268,9 @@ def check_td3_target(fn, seed: int = 0) -> None:
         got = _call(fn, r.clone(), d.clone(), q1.clone(), q2.clone(), gamma, what=what)
         if _close(got, target(gamma, torch.maximum)):
             raise ExerciseError(f"{what}: use the min of the two target critics (clipped double-Q), not the max")
+        if _close(got, target(gamma, lambda a, b: (a + b) / 2)):
+            raise ExerciseError(f"{what}: the mean of the two target critics keeps the overestimation that TD3's "
+                                "clipped double-Q removes; take their min")
         if _close(got, target(gamma, dd=0.0)):
             raise ExerciseError(f"{what}: a terminal transition (d = 1) must not bootstrap: multiply by (1 - d)")
         _hard_coded(what, got, target, {"gamma": gamma}, {"gamma": 0.99})
@@ -434,7 +457,8 @@ def check_clipped_surrogate(fn, seed: int = 0) -> None:
         eps = float(rng.uniform(0.1, 0.35))
         rho = torch.exp(logp - logp_old)
         loss = lambda clip: -torch.min(rho * adv, rho.clamp(1 - clip, 1 + clip) * adv).mean()  # noqa: B023 (used in this iteration only)
-        got = _call(fn, logp.clone(), logp_old.clone(), adv.clone(), eps, what=what)
+        logp_in = logp.clone().requires_grad_(True)
+        got = _call(fn, logp_in, logp_old.clone(), adv.clone(), eps, what=what)
         if torch.as_tensor(got).numel() != 1:
             raise ExerciseError(f"{what} must return one number: the mean over the minibatch")
         if _close(got, -loss(eps)):
@@ -446,6 +470,17 @@ def check_clipped_surrogate(fn, seed: int = 0) -> None:
         _hard_coded(what, got, loss, {"clip": eps}, {"clip": 0.2})
         if not _close(got, loss(eps)):
             raise ExerciseError(f"{what}: rho = exp(logp - logp_old); -mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A))")
+        if not isinstance(got, torch.Tensor) or not got.requires_grad:
+            raise ExerciseError(f"{what}: its value is right, but no gradient flows from it to logp (was the ratio "
+                                "detached, or the loss rebuilt from a number?): the policy could not learn from it")
+        (grad,) = torch.autograd.grad(got.sum(), logp_in, allow_unused=True)
+        rho_g = logp.clone().requires_grad_(True)
+        ratio = torch.exp(rho_g - logp_old)
+        (want_grad,) = torch.autograd.grad(-torch.min(ratio * adv, ratio.clamp(1 - eps, 1 + eps) * adv).mean(), rho_g)
+        if grad is None or not _close(grad, want_grad, atol=1e-8):
+            off = float(((grad if grad is not None else 0) - want_grad).abs().max())
+            raise ExerciseError(f"{what}: its value is right but its gradient with respect to logp is not (off by up "
+                                f"to {off:.3g}): is the ratio detached? Only logp_old is a constant")
     _ok(what)
 
 
@@ -731,9 +766,16 @@ def check_weight_mapping(fn, seed: int = 0) -> None:
     cases = [(np.array([[0.3, -0.15], [0.05, -0.299]]), np.array([0.1, -0.02]), 0.5)]
     n_out, n_in = (int(k) for k in rng.integers(2, 7, size=2))
     cases.append((rng.normal(0, 0.2, (n_out, n_in)), rng.normal(0, 0.1, n_out), float(rng.uniform(0.2, 1.5))))
+    W = rng.normal(0, 0.1, (n_out, n_in))  # a bias larger than every weight, as in the shipped policy's layers 2 and 3
+    cases.append((W, np.abs(W).max() * rng.uniform(1.5, 3.0) * np.sign(rng.normal(size=n_out)), float(rng.uniform(0.2, 1.5))))
     for W, b, v_th in cases:
         want = map_layer(W, b, v_th)
         Wq, bq, thr = (np.asarray(v) for v in _call(fn, W.copy(), b.copy(), v_th, what=what, returns="(W_q, b_q, threshold)"))
+        w_only = 255 / np.abs(W).max()
+        if (Wq.shape == want.weight.shape and np.array_equal(Wq, np.trunc(np.clip(W * w_only, -255, 255)))
+                and not np.array_equal(Wq, want.weight)):
+            raise ExerciseError(f"{what}: the scale must fit the bias too, 255 / max(|W|, |b|): here the largest bias "
+                                f"{np.abs(b).max():.3g} exceeds the largest weight {np.abs(W).max():.3g}")
         if np.array_equal(Wq, np.round(W * want.scale)) and not np.array_equal(Wq, want.weight):
             raise ExerciseError(f"{what}: truncate toward zero (np.trunc), do not round: -127.5 becomes -127")
         if not np.array_equal(Wq, want.weight) or not np.array_equal(bq, want.bias):
@@ -786,6 +828,109 @@ def check_compartment_updates(fn, seed: int = 0) -> None:
     _ok(what)
 
 
+# -- notebook 13 ---------------------------------------------------------------------------------
+def check_proxy_loss(fn, seed: int = 0) -> None:
+    """``fn(proxy_actions, actor_actions) -> loss``: Proxy Target's loss (its Eq. 8, as its code computes it: the
+    mean of the squared differences over every entry), whose gradient moves the proxy and never the actor."""
+    what = "proxy_loss"
+    rng = _rng(seed, 40)
+    for case in range(6):
+        b, a = int(rng.integers(2, 40)), int(rng.integers(1, 7))
+        proxy = _t(rng.normal(size=(b, a))).requires_grad_(True)
+        actor = _t(rng.normal(size=(b, a))).requires_grad_(True)
+        got = _call(fn, proxy, actor, what=what)
+        want = ((proxy.detach() - actor.detach()) ** 2).mean()
+        if not isinstance(got, torch.Tensor) or got.dim() != 0:
+            raise ExerciseError(f"{what}: on a batch of {b} states x {a} action dimensions it returned "
+                                f"{type(got).__name__} of shape {_shape(got)}; a loss is one number, a 0-d tensor")
+        value = float(got.detach())
+        if not np.isclose(value, float(want), rtol=1e-6, atol=1e-12):
+            ratio = value / float(want) if float(want) else float("nan")
+            raise ExerciseError(f"{what}: on a batch of {b} states x {a} action dimensions it gave {value:.6g}, "
+                                f"expected {float(want):.6g} (ratio {ratio:.4g})")
+        if not got.requires_grad:
+            raise ExerciseError(f"{what}: its value is right but no gradient flows from it to proxy_actions, so "
+                                "the proxy could not learn from it")
+        got.backward()
+        if actor.grad is not None and float(actor.grad.abs().max()) > 0:
+            raise ExerciseError(f"{what}: a gradient reached actor_actions (its largest entry "
+                                f"{float(actor.grad.abs().max()):.3g}): minimising it would move the actor toward "
+                                "the proxy")
+        want_grad = 2 * (proxy.detach() - actor.detach()) / (b * a)
+        if proxy.grad is None or not _close(proxy.grad, want_grad, atol=1e-10):
+            raise ExerciseError(f"{what}: its gradient with respect to proxy_actions is not that of its value (case "
+                                f"{case + 1})")
+    _ok(what)
+
+
+def check_membrane_readout(fn, seed: int = 0) -> None:
+    """``fn(v, readout) -> (B, act_dim)``: ILC-SAN's decoded membrane from the integrator's trace v (T, B, act_dim):
+    its last value, its mean over the steps, or whichever of its max and min over the steps is larger in
+    magnitude (the min on a tie)."""
+    what = "membrane_readout"
+    rng = _rng(seed, 41)
+    for case in range(12):
+        T, b, a = (1, 5, 20)[case % 3], int(rng.integers(1, 6)), int(rng.integers(1, 4))
+        v = _t(rng.normal(0, 2, size=(T, b, a)))
+        if case == 4:  # a tie: max and min of equal magnitude
+            v = _t(np.stack([np.full((b, a), 1.5), np.full((b, a), -1.5), np.zeros((b, a)), np.zeros((b, a)),
+                             np.zeros((b, a))]))
+        for mode in READOUTS:
+            got = _call(fn, v.clone(), mode, what=what)
+            want = membrane_readout(v, mode)
+            if _shape(got) != tuple(want.shape):
+                raise ExerciseError(f"{what}({mode!r}) on a trace of {T} steps x {b} x {a} returned shape "
+                                    f"{_shape(got)}, expected {tuple(want.shape)}")
+            if not _close(got, want, atol=1e-9):
+                bad = (torch.as_tensor(got, dtype=torch.float64) - want).abs().argmax().item()
+                i, j = divmod(bad, a)
+                raise ExerciseError(f"{what}({mode!r}) on a trace of {T} steps: entry ({i}, {j}) is "
+                                    f"{float(torch.as_tensor(got, dtype=torch.float64)[i, j]):.4g}, expected "
+                                    f"{float(want[i, j]):.4g} (the trace there: "
+                                    f"{', '.join(f'{x:.3g}' for x in v[:, i, j].tolist()[:6])}"
+                                    f"{', ...' if T > 6 else ''})")
+    _ok(what)
+
+
+def check_dn_step(fn, seed: int = 0) -> None:
+    """``fn(c, v, u, o_prev, inp) -> (c, v, u, o)``: one step of MDC-SAN's dynamic neuron (Zhang et al. 2022,
+    Algorithm 1), spikes through the library's ``spike`` so that the pseudo-gradient reaches the input."""
+    what = "dn_step"
+    rng = _rng(seed, 42)
+    names = ("c", "v", "u", "o")
+    for case in range(30):
+        n = int(rng.integers(1, 9))
+        c, v, u = _t(rng.normal(0.2, 0.4, n)), _t(rng.normal(0.3, 0.4, n)), _t(rng.normal(0.05, 0.1, n))
+        o_prev = _t(rng.random(n) < 0.4)
+        inp = _t(rng.normal(0.2, 0.4, n))
+        theta = (THETA_V, THETA_U, THETA_R, THETA_S)
+        if case == 0:  # from rest, exactly at the threshold: no spike
+            c, v, u, o_prev = (torch.zeros(n, dtype=torch.float64) for _ in range(4))
+            inp = torch.full((n,), V_TH, dtype=torch.float64)
+        want = dn_step(c, v, u, o_prev, inp, theta=theta)
+        x = inp.clone().requires_grad_(True)
+        got = _call(fn, c.clone(), v.clone(), u.clone(), o_prev.clone(), x, what=what, returns="(c, v, u, o)")
+        for name, g, w in zip(names, got, want):
+            if not isinstance(g, torch.Tensor) or g.dtype != inp.dtype:
+                raise ExerciseError(f"{what}: {name} came back as {getattr(g, 'dtype', type(g).__name__)}; the rest "
+                                    f"of the notebook needs a tensor of the input's dtype ({inp.dtype})")
+            if not _close(g.detach(), w, atol=1e-9):
+                k = int((g.detach() - w).abs().argmax())
+                raise ExerciseError(f"{what}: {name} of neuron {k} is {float(g.detach()[k]):.6g}, expected "
+                                    f"{float(w[k]):.6g} (c = {float(c[k]):.3g}, v = {float(v[k]):.3g}, u = "
+                                    f"{float(u[k]):.3g}, o_prev = {float(o_prev[k]):.0f}, input = {float(inp[k]):.3g})")
+        if not got[3].requires_grad:
+            raise ExerciseError(f"{what}: no gradient reaches the input through the spikes o (a comparison such as "
+                                "v > V_th has none); spike them with the pseudo-gradient")
+        got[3].sum().backward()
+        xr = inp.clone().requires_grad_(True)
+        dn_step(c, v, u, o_prev, xr, theta=theta)[3].sum().backward()
+        if x.grad is None or not _close(x.grad, xr.grad, atol=1e-9):
+            raise ExerciseError(f"{what}: the gradient of the spikes with respect to the input is "
+                                f"{x.grad.tolist() if x.grad is not None else None}, expected {xr.grad.tolist()}")
+    _ok(what)
+
+
 CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count,
             "02.pseudo_gradient": check_pseudo_gradient, "02.bptt_step": check_bptt_step,
             "03.gaussian_field": check_gaussian_field, "03.deterministic_encoder": check_deterministic_encoder,
@@ -800,7 +945,37 @@ CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count
             "12.welch_t": check_welch_t,
             # find the silent bug (notebooks 04-07): a starter that runs, and is wrong
             "04.polyak_average": check_polyak_average, "05.squashed_sample": check_squashed_sample,
-            "06.bootstrap_values": check_bootstrap_values, "07.choose_and_report": check_choose_and_report}
+            "06.bootstrap_values": check_bootstrap_values, "07.choose_and_report": check_choose_and_report,
+            # after PopSAN (notebook 13)
+            "13.proxy_loss": check_proxy_loss, "13.membrane_readout": check_membrane_readout, "13.dn_step": check_dn_step}
+
+# The library's own answer to each exercise: while a checker runs, a call of it from the student's function
+# raises instead (``submission.hidden``: in a graded submission's process every reference popsan_lite holds;
+# in a notebook the names imported above the exercise), so a one-line wrapper around it loses its point; the
+# student's function may still use the library's constants and building blocks.
+TWINS = {"01.lif_step": "popsan_lite.snn.neurons:lif_step", "02.pseudo_gradient": "popsan_lite.snn.neurons:pseudo_gradient",
+         "02.bptt_step": "popsan_lite.snn.bptt:bptt_step", "03.gaussian_field": "popsan_lite.snn.coding:gaussian_field",
+         "03.deterministic_encoder": "popsan_lite.snn.coding:deterministic_spikes",
+         "04.target_action": "popsan_lite.rl.td3:target_action", "04.td3_target": "popsan_lite.rl.td3:td3_target",
+         "04.polyak_average": "popsan_lite.rl.agent:polyak_average",
+         "05.squashed_log_prob": "popsan_lite.rl.sac:squashed_log_prob",
+         "05.soft_q_target": "popsan_lite.rl.sac:soft_q_target", "06.gae": "popsan_lite.rl.ppo:gae",
+         "06.clipped_surrogate": "popsan_lite.rl.ppo:clipped_surrogate",
+         "07.ratesan_probabilities": "popsan_lite.snn.ratesan:RateSAN.firing_probabilities",
+         "07.conversion_factors": "popsan_lite.study.conversion:conversion_factors",
+         "08.l2_separation": "popsan_lite.study.analysis:l2_separation", "09.kde_at": "popsan_lite.study.analysis:kde_at",
+         "09.standardise": "popsan_lite.study.analysis:standardise",
+         "10.integer_decay": "popsan_lite.neuromorphic.loihi:integer_decay",
+         "10.weight_mapping": "popsan_lite.neuromorphic.loihi:map_layer",
+         "11.synaptic_ops": "popsan_lite.neuromorphic.loihi:synaptic_ops",
+         "11.compartment_updates": "popsan_lite.neuromorphic.loihi:compartment_updates",
+         "13.membrane_readout": "popsan_lite.snn.ilcsan:membrane_readout", "13.dn_step": "popsan_lite.snn.mdcsan:dn_step"}
+
+
+def _checked(name: str, fn, seed: int) -> None:
+    """``CHECKERS[name](fn, seed)`` with the library's twin of the exercise hidden from ``fn``."""
+    with hidden([TWINS[name]] if name in TWINS else [], namespace=getattr(fn, "__globals__", {})):
+        CHECKERS[name](fn, seed)
 
 
 def yours_or_library(name: str, fn, library):
@@ -812,7 +987,7 @@ def yours_or_library(name: str, fn, library):
     func = name.split(".")[1]
     try:
         with contextlib.redirect_stdout(io.StringIO()):
-            CHECKERS[name](fn, 0)
+            _checked(name, fn, 0)
     except ExerciseError:
         print(f"The cells below use the library's {func} until yours passes its check.")
         return library
@@ -827,7 +1002,7 @@ def exercise(name: str, fn, seed: int = 0) -> bool:
     if name not in CHECKERS:
         raise ExerciseError(f"no exercise is called {name!r}; the exercises are {', '.join(sorted(CHECKERS))}")
     try:
-        CHECKERS[name](fn, seed)
+        _checked(name, fn, seed)
         return True
     except ExerciseError as err:
         print(f"Not yet: {err}")

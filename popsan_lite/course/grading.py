@@ -2,19 +2,17 @@
 
 A notebook's exercise is a code cell tagged ``exercise`` (the starter: ``def name(...)`` that
 raises ``NotImplementedError``) and a later ``exercise("NN.name", name)`` call that checks it on
-the cases of seed 0. The grader reads a submitted notebook without running it: it executes the
-notebook's import cells and its ``exercise`` cells, in a fresh Python process per notebook (a
-submission that loops forever or crashes costs its own points only), and hands each function to
-its checker (``course/exercises.py``) with the lecturer's seed, so the cases are others than
-the ones in the student's copy and random over every argument. One point per exercise: the
-checker's verdict, with its one-sentence diagnosis as the feedback.
+the cases of seed 0. The grader reads a submitted notebook without running it: a contained process
+of its own (``course/sandbox.py``: bubblewrap, resource limits) runs the notebook's import cells
+and its ``exercise`` cells, and the checkers (``course/exercises.py``) run here, in the grader,
+calling the student's functions in that process with the lecturer's seed, so the cases are others
+than the ones in the student's copy and random over every argument; the verdict never depends on
+anything the submission's process prints or changes. One point per exercise: the checker's
+verdict, with its one-sentence diagnosis as the feedback. Each exercise has its own time limit.
 
 ``hand_in(nb, sources)`` puts code into a notebook's exercise cells as a student would: the tests
 hand in the reference solutions this way (``solution_source``), and nothing ever checks a
 solution in place of the student's function.
-
-The student's code runs with the grader's rights: grade on a machine (or in a container) meant
-for running untrusted code, as with any autograder.
 """
 from __future__ import annotations
 
@@ -22,22 +20,22 @@ import ast
 import io
 import json
 import math
-import os
 import re
 import subprocess
-import sys
+import time
 from pathlib import Path
 
 import nbformat
 
 from ..files import atomic_write_csv, writable_dir
 from ..rl.config import UsageError, check_seed
-from .exercises import CHECKERS, ExerciseError
+from .exercises import CHECKERS, TWINS, ExerciseError
 from .paths import NOTEBOOKS, solutions_file
+from .sandbox import Died, Limits, Submission, Timeout, available, check_tool
 
 EXERCISE_TAG = "exercise"
 CHECK_CALL = re.compile(r"""exercise\(\s*["'](\d\d)\.(\w+)["']""")
-TIMEOUT = 120  # seconds per submitted notebook
+TIMEOUT = 60  # seconds per exercise (its checker's calls of the student's function, and its cells)
 
 
 class GradingError(UsageError):
@@ -115,41 +113,75 @@ def _setup_only(source: str) -> bool:
     return bool(tree.body) and all(ok(n) for n in tree.body)
 
 
-def check_notebook(nb, seed: int) -> dict[str, tuple[int, str]]:
-    """{exercise name: (points, feedback)} for one notebook, in this process (``grade_notebook``
-    runs it in a child process)."""
+def _cells(nb) -> tuple[list[tuple[str, str]], dict[str, int]]:
+    """What a submission's process runs, in notebook order: its setup cells (imports, functions,
+    literal constants) and its exercise cells, each as (label, source); and {exercise: cell index}."""
+    cells = exercise_cells(nb)
+    exercise_at = {i: name for name, i in cells.items()}
+    plan = []
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type != "code":
+            continue
+        if i in exercise_at:
+            plan.append((exercise_at[i], cell.source))
+        elif _setup_only(cell.source):
+            plan.append((f"cell {i}", cell.source))
+    return plan, cells
+
+
+def check_notebook(nb, seed: int, timeout: float = TIMEOUT, sandbox: bool = True,
+                   limits: Limits | None = None) -> dict[str, tuple[int, str]]:
+    """{exercise name: (points, feedback)} for one notebook: its cells run in a contained process of
+    their own (``course/sandbox.py``), the checkers here, each exercise with ``timeout`` seconds; a
+    submission that loops forever, crashes or runs out of memory costs that exercise only, and a fresh
+    process grades the rest."""
     import contextlib
 
-    cells = exercise_cells(nb)
-    namespace: dict = {"__name__": "__submission__"}
-    results = {}
-    exercise_at = set(cells.values())
-    for i, cell in enumerate(nb.cells):  # in notebook order: its imports, constants and helpers, then the exercises
-        if cell.cell_type != "code" or i in exercise_at or not _setup_only(cell.source):
-            continue
-        with contextlib.suppress(Exception):
-            exec(compile(cell.source, f"<cell {i}>", "exec"), namespace)
-    for name, index in sorted(cells.items(), key=lambda item: item[1]):  # one exercise may call an earlier one
-        try:
-            exec(compile(nb.cells[index].source, f"<{name}>", "exec"), namespace)
-        except Exception as exc:  # the cell itself does not run
-            results[name] = (0, f"the cell defining it raised {type(exc).__name__}: {exc}")
-    for name in sorted(cells):
-        if name in results:
-            continue
-        fn = namespace.get(name.split(".")[1])
-        if not callable(fn):
-            results[name] = (0, f"the exercise cell no longer defines {name.split('.')[1]}")
-            continue
-        out = io.StringIO()
-        try:
-            with contextlib.redirect_stdout(out):
-                CHECKERS[name](fn, seed)
-            results[name] = (1, "correct")
-        except ExerciseError as err:
-            results[name] = (0, str(err))
-        except Exception as exc:  # a checker never raises anything else on a student's function
-            results[name] = (0, f"{type(exc).__name__}: {exc}")
+    plan, cells = _cells(nb)
+    results: dict[str, tuple[int, str]] = {}
+    submission, errors, defined = None, {}, set()
+    try:
+        for name in sorted(cells):
+            func = name.split(".")[1]
+            if submission is None:
+                submission = Submission(sandbox, limits or Limits())
+                submission.deadline = time.monotonic() + timeout
+                try:
+                    errors, defined = submission.run_cells(plan, [TWINS[n] for n in sorted(cells) if n in TWINS])
+                except (Timeout, Died) as why:
+                    submission.close()
+                    submission = None
+                    what = ("ran longer than " + f"{timeout:g} s") if isinstance(why, Timeout) else f"failed: {why}"
+                    results[name] = (0, f"running the notebook's cells {what}")
+                    continue
+            if name in errors:
+                results[name] = (0, f"the cell defining it raised {errors[name]}")
+                continue
+            if func not in defined:
+                results[name] = (0, f"the exercise cell no longer defines {func}")
+                continue
+            submission.deadline = time.monotonic() + timeout
+            try:
+                with contextlib.redirect_stdout(io.StringIO()):
+                    CHECKERS[name](submission.function(func), seed)
+                results[name] = (1, "correct")
+            except ExerciseError as err:
+                results[name] = (0, str(err))
+            except Timeout:
+                results[name] = (0, f"{func} ran longer than {timeout:g} s, the limit of one exercise; "
+                                    "the notebook's other exercises were graded without it")
+                submission.close()
+                submission = None
+            except Died as why:
+                results[name] = (0, f"grading {func} stopped: {why}; the notebook's other exercises were graded "
+                                    "in a fresh process")
+                submission.close()
+                submission = None
+            except Exception as exc:  # a checker never raises anything else on a student's function
+                results[name] = (0, f"{type(exc).__name__}: {exc}")
+    finally:
+        if submission is not None:
+            submission.close()
     for name in exercise_names(nb).values():
         results.setdefault(name, (0, "no exercise cell for it (the cell tagged 'exercise' was removed or untagged)"))
     return results
@@ -158,26 +190,17 @@ def check_notebook(nb, seed: int) -> dict[str, tuple[int, str]]:
 UNREADABLE = "?"  # the key of a notebook that does not read (its diagnosis, kept in the feedback)
 
 
-def grade_notebook(path: Path, seed: int, timeout: float = TIMEOUT) -> dict[str, tuple[int, str]]:
-    """``check_notebook`` of one submitted notebook in a fresh Python process with a time limit. A
-    notebook that does not read scores 0 on the exercises of the course's notebook of the same name
-    (``course_exercises``), and its diagnosis is kept under ``UNREADABLE``."""
+def grade_notebook(path: Path, seed: int, timeout: float = TIMEOUT, sandbox: bool = True,
+                   limits: Limits | None = None) -> dict[str, tuple[int, str]]:
+    """``check_notebook`` of one submitted notebook. A notebook that does not read scores 0 on the
+    exercises of the course's notebook of the same name (``course_exercises``), and its diagnosis is
+    kept under ``UNREADABLE``."""
     try:
         nb = nbformat.read(path, as_version=4)
     except Exception:
         why = f"{path.name} is not a readable notebook"
         return {UNREADABLE: (0, why), **{n: (0, why) for n in course_exercises(path.name)}}
-    names = sorted(exercise_names(nb).values())
-    env = {**os.environ, "POPSAN_SMOKE": "1", "PYTHONHASHSEED": "0"}
-    try:
-        proc = subprocess.run([sys.executable, "-m", "popsan_lite.course.grading", str(path), str(seed)],
-                              capture_output=True, text=True, timeout=timeout, env=env)
-    except subprocess.TimeoutExpired:
-        return {n: (0, f"the notebook's exercises ran longer than {timeout:g} s") for n in names}
-    if proc.returncode != 0 or not proc.stdout.strip():
-        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-        return {n: (0, f"grading the notebook failed: {last}") for n in names}
-    return {k: tuple(v) for k, v in json.loads(proc.stdout.strip().splitlines()[-1]).items()}
+    return check_notebook(nb, seed, timeout, sandbox, limits)
 
 
 def course_exercises(name: str) -> list[str]:
@@ -194,17 +217,35 @@ def check_grading_options(seed, timeout) -> None:
     score 0 because of the lecturer's typo."""
     check_seed(seed)
     if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not math.isfinite(timeout) or timeout <= 0:
-        raise GradingError(f"--timeout must be a positive number of seconds per notebook, got {timeout!r}")
+        raise GradingError(f"--timeout must be a positive number of seconds per exercise, got {timeout!r}")
 
 
-def grade_folder(folder, seed: int, out: Path | None = None, timeout: float = TIMEOUT) -> dict:
+def check_sandbox(sandbox: bool) -> None:
+    """That bubblewrap is here and can build its sandbox, before any submission runs: nothing runs
+    uncontained by accident."""
+    if sandbox:
+        if not available():
+            raise GradingError("grading runs each submission inside bubblewrap (bwrap), which is not installed here: "
+                               "install it (apt-get install bubblewrap), or pass --no-sandbox on a machine or container "
+                               "meant for running untrusted code")
+        try:
+            check_tool()
+        except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+            raise GradingError(f"bubblewrap cannot build its sandbox on this machine ({exc}): allow unprivileged user "
+                               "namespaces, or pass --no-sandbox on a machine or container meant for running "
+                               "untrusted code") from None
+
+
+def grade_folder(folder, seed: int, out: Path | None = None, timeout: float = TIMEOUT, sandbox: bool = True,
+                 limits: Limits | None = None) -> dict:
     """Grade ``folder/<student>/*.ipynb`` (one folder per student, as nbgrader's ``submitted/``).
 
     Writes ``grades.csv`` (one row per student: a point per exercise and the total) and
     ``feedback.csv`` (student, exercise, points, the checker's sentence; a notebook that does not
     read, or a folder with no notebook, is a row of its own) into ``out`` (default: ``folder``) and
     returns {"exercises", "students": {student: {exercise: (points, feedback)}}, "notes"}. The
-    options and the output folder are checked before anything runs.
+    options, the output folder and the sandbox (``sandbox=False``: no bubblewrap, see
+    ``course/sandbox.py``) are checked before anything runs.
     """
     check_grading_options(seed, timeout)
     folder = Path(folder)
@@ -214,6 +255,7 @@ def grade_folder(folder, seed: int, out: Path | None = None, timeout: float = TI
     if not students:
         raise GradingError(f"{folder} holds no student folders; put each student's notebooks in {folder}/<student>/")
     out = writable_dir(out if out is not None else folder, "grade --out")
+    check_sandbox(sandbox)
     grades, notes = {}, {}
     for student in students:
         marks, notes[student.name] = {}, []
@@ -221,7 +263,7 @@ def grade_folder(folder, seed: int, out: Path | None = None, timeout: float = TI
         if not submitted:
             notes[student.name].append(f"no notebook (*.ipynb) in {student.name}/")
         for nb_path in submitted:
-            got = grade_notebook(nb_path, seed, timeout)
+            got = grade_notebook(nb_path, seed, timeout, sandbox, limits)
             if UNREADABLE in got:
                 notes[student.name].append(got.pop(UNREADABLE)[1])
             marks.update(got)
@@ -250,9 +292,3 @@ def format_table(result: dict) -> str:
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in [head, *rows]]
     lines += [f"{student}: {note}" for student, found in result.get("notes", {}).items() for note in found]
     return "\n".join(lines)
-
-
-if __name__ == "__main__":  # the child process of grade_notebook: one notebook, JSON on stdout
-    notebook, grading_seed = Path(sys.argv[1]), int(sys.argv[2])
-    marks = check_notebook(nbformat.read(notebook, as_version=4), grading_seed)
-    print(json.dumps(marks))

@@ -95,7 +95,7 @@ def source_notebook(nb, seed: int):
 
 def write_course(dest, seed: int, numbers=None, force: bool = False) -> dict:
     """Write the nbgrader course folder ``dest``: ``nbgrader_config.py`` and ``source/nbNN/`` for the
-    notebooks ``numbers`` (default: all twelve). Returns what was written."""
+    notebooks ``numbers`` (default: all). Returns what was written."""
     check_seed(seed)
     dest = Path(dest)
     if dest.exists() and not dest.is_dir():

@@ -52,7 +52,7 @@ README = REPO / "README.md"
 
 
 def copy_notebooks(dest, force: bool = False) -> str:
-    """Copy the twelve notebooks and the course guide into ``dest`` (made if missing), for a student
+    """Copy the notebooks and the course guide into ``dest`` (made if missing), for a student
     who installed the package rather than cloning the repository. The notebooks find the shipped
     checkpoints and results wherever they are copied. Refuses to overwrite a notebook unless
     ``force``; returns what it did, in one sentence."""

@@ -85,7 +85,7 @@ from ..rl.artifacts import (
     policy_hashes,
     stale_reason,
 )
-from ..rl.config import NOT_A_VARIANT, TrainConfig, UsageError, describe_run, make_config, run_identity
+from ..rl.config import FIELDS, NOT_A_VARIANT, TrainConfig, UsageError, describe_run, make_config, run_identity
 from ..rl.runs import read_progress
 from ..rl.spec import actor_kind
 
@@ -108,6 +108,12 @@ def variant_extras(cfg: TrainConfig) -> list[str]:
     """Every hyperparameter that differs from the paper's default for the run's algorithm, actor
     and task (seed, budget and schedule excluded), and those its actor kind always names (RateSAN's T, Fig. 4)."""
     default = make_config(cfg.algo, cfg.actor, cfg.env).to_dict()
+    # an option read only with another's value (the proxy's, with --target proxy) is compared with its default there
+    needed = {f.metadata["requires"][0] for f in FIELDS.values() if f.metadata["requires"]}
+    given = {n: getattr(cfg, n) for n in needed if getattr(cfg, n) is not None}
+    if given:
+        there = make_config(cfg.algo, cfg.actor, cfg.env, **given).to_dict()
+        default.update({n: there[n] for n, f in FIELDS.items() if f.metadata["requires"]})
     extras, always = [], actor_kind(cfg.actor).labelled
     for name, value in cfg.to_dict().items():
         if (name in NOT_A_VARIANT or value == default[name]) and name not in always:

@@ -1,0 +1,334 @@
+"""A student's code, contained: the grader's side of ``course/submission.py``.
+
+``Submission`` starts one process for one submitted notebook inside bubblewrap (``bwrap``, the
+sandbox Flatpak uses): a new user, PID, network, IPC and mount namespace, every capability dropped,
+no network, the system's libraries, Python and this package read-only, a private ``/tmp`` and
+nothing else of the machine: not the submissions folder, not the grades, not the lecturer's home.
+Its resources are capped (``Limits``: address space, CPU seconds, file size, open files), and when
+the grader ends it, every process the student started ends with it (the PID namespace dies with
+its first process; ``--die-with-parent``). Without bwrap (``sandbox=False``, ``grade --no-sandbox``)
+the same process runs with the same limits but the grader's view of the file system: only on a
+machine or container meant for untrusted code.
+
+The grader keeps the verdict: the checkers of ``course/exercises.py`` run in the grader's process
+and receive a ``RemoteFunction``, which calls the student's function in the submission's process
+and returns its value as data; gradients flow back through it (``torch.autograd.Function``), so
+a checker tests the gradient of a student's function exactly as it would test a local one. The
+submission never sees the lecturer's seed, the cases before they are asked, or the checkers.
+
+Each exercise has its own time limit (``deadline``): a function that loops forever loses its own
+exercise, and a fresh process grades the others.
+"""
+from __future__ import annotations
+
+import io
+import os
+import pickle
+import resource
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from .submission import HEADER, LIMIT, leaves
+
+TOOL = "bwrap"
+
+
+class Timeout(BaseException):  # not an Exception: a checker's ``except Exception`` must not swallow it
+    """The submission did not answer before the exercise's deadline."""
+
+
+class Died(BaseException):
+    """The submission's process ended or broke the protocol; ``str`` says how."""
+
+
+class RemoteError(Exception):
+    """What the student's function raised, by name: ``remote_type`` and its message."""
+
+    def __init__(self, remote_type: str, message: str):
+        super().__init__(message)
+        self.remote_type = remote_type
+
+
+class RemoteNotImplemented(NotImplementedError):
+    """The student's function raised ``NotImplementedError`` in the function ``raised_in``."""
+
+    def __init__(self, message: str, raised_in: str | None):
+        super().__init__(message)
+        self.raised_in = raised_in
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What one submission's process may use (each a hard ``setrlimit``)."""
+
+    memory_bytes: int = 4 << 30  # address space: torch and numpy need about 1 GiB of it
+    cpu_seconds: int = 900  # over the whole process: a backstop behind the per-exercise deadlines
+    file_bytes: int = 64 << 20  # the largest file it may write (in its private /tmp)
+    open_files: int = 256
+
+    def apply(self) -> None:  # in the child, before exec
+        for what, value in ((resource.RLIMIT_AS, self.memory_bytes), (resource.RLIMIT_CPU, self.cpu_seconds),
+                            (resource.RLIMIT_FSIZE, self.file_bytes), (resource.RLIMIT_NOFILE, self.open_files),
+                            (resource.RLIMIT_CORE, 0)):
+            resource.setrlimit(what, (value, value))
+
+
+def available() -> bool:
+    return shutil.which(TOOL) is not None
+
+
+def _read_only_paths() -> list[str]:
+    """The system's libraries, Python (its prefix and base prefix, every site-packages) and this
+    package: all a submission needs to import torch, numpy and popsan_lite."""
+    import popsan_lite
+
+    paths = ["/usr", "/lib", "/lib32", "/lib64", "/bin", "/sbin", "/etc"]
+    paths += [sys.prefix, sys.base_prefix, sys.exec_prefix, str(Path(sys.executable).resolve().parent.parent)]
+    paths += [p for p in sys.path if p and Path(p).is_dir() and "site-packages" in p]
+    paths.append(str(Path(popsan_lite.__file__).resolve().parent))
+    seen, out = set(), []
+    for p in paths:
+        real = str(Path(p).resolve())
+        for q in (p, real):
+            if q not in seen and Path(q).exists():
+                seen.add(q)
+                out.append(q)
+    return out
+
+
+def _environment() -> dict:
+    import popsan_lite
+
+    return {"PATH": "/usr/bin:/bin", "HOME": "/tmp", "TMPDIR": "/tmp", "PYTHONHASHSEED": "0", "POPSAN_SMOKE": "1",
+            "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg", "PYTHONDONTWRITEBYTECODE": "1",
+            "PYTHONPATH": str(Path(popsan_lite.__file__).resolve().parent.parent)}
+
+
+def command(sandbox: bool, limits: Limits) -> list[str]:
+    """The command line of one submission's process."""
+    python = [sys.executable, "-m", "popsan_lite.course.submission"]
+    if not sandbox:
+        return python
+    line = [TOOL, "--unshare-all", "--die-with-parent", "--new-session", "--cap-drop", "ALL",
+            "--uid", "65534", "--gid", "65534", "--clearenv"]
+    for key, value in _environment().items():
+        line += ["--setenv", key, value]
+    for p in _read_only_paths():
+        line += ["--ro-bind", p, p]
+    line += ["--dev", "/dev", "--proc", "/proc", "--size", str(limits.file_bytes * 4), "--tmpfs", "/tmp",
+             "--chdir", "/tmp", "--"]
+    return line + python
+
+
+def check_tool() -> None:
+    """Raise ``RuntimeError`` with bwrap's own complaint where it cannot build its sandbox here (no
+    unprivileged user namespaces, for one)."""
+    probe = [*command(True, Limits())[:-3], "/bin/true"]
+    proc = subprocess.run(probe, capture_output=True, text=True, timeout=60)
+    if proc.returncode != 0:
+        last = (proc.stderr.strip().splitlines() or [f"exit status {proc.returncode}"])[-1]
+        raise RuntimeError(last)
+
+
+def usable() -> bool:
+    """bwrap is installed and builds its sandbox on this machine."""
+    if not available():
+        return False
+    try:
+        check_tool()
+        return True
+    except (RuntimeError, OSError, subprocess.SubprocessError):
+        return False
+
+
+class Submission:
+    """One submitted notebook's process: ``run_cells`` once, then ``function(name)`` to call into it."""
+
+    def __init__(self, sandbox: bool = True, limits: Limits = Limits()):
+        env = {**os.environ, **_environment()} if not sandbox else None
+        self.deadline = float("inf")
+        self.proc = subprocess.Popen(command(sandbox, limits), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.DEVNULL, env=env, preexec_fn=limits.apply,
+                                     start_new_session=True)
+
+    def close(self) -> None:
+        """End the process and every process it started (its session; bwrap's PID namespace)."""
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                self.proc.kill()
+        self.proc.wait()
+        for stream in (self.proc.stdin, self.proc.stdout):
+            stream.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _read(self, size: int) -> bytes:
+        chunks, fd = [], self.proc.stdout.fileno()
+        while size > 0:
+            left = self.deadline - time.monotonic()
+            if left <= 0:
+                raise Timeout()
+            ready, _, _ = select.select([fd], [], [], min(left, 1.0))
+            if not ready:
+                continue
+            chunk = os.read(fd, min(size, 1 << 20))
+            if not chunk:
+                code = self.proc.poll()
+                raise Died("its process ended" + (f" (exit status {code}; killed for memory or time?)"
+                                                  if code is not None else ""))
+            chunks.append(chunk)
+            size -= len(chunk)
+        return b"".join(chunks)
+
+    def request(self, message: dict) -> dict:
+        body = pickle.dumps(message)
+        try:
+            self.proc.stdin.write(HEADER.pack(len(body)) + body)
+            self.proc.stdin.flush()
+        except (BrokenPipeError, OSError):
+            raise Died("its process ended") from None
+        (size,) = HEADER.unpack(self._read(HEADER.size))
+        if size > LIMIT:
+            raise Died(f"it answered {size} bytes, over the {LIMIT}-byte limit")
+        try:
+            reply = torch.load(io.BytesIO(self._read(size)), weights_only=True)
+        except Exception as exc:  # anything but data: refused by weights_only
+            raise Died(f"its answer is not plain data ({type(exc).__name__})") from None
+        if not isinstance(reply, dict):
+            raise Died("its answer is not plain data")
+        return reply
+
+    def run_cells(self, cells: list[tuple[str, str]], twins=()) -> tuple[dict, set]:
+        """Run ``[(label, source)]`` in order in one namespace, with the library's functions ``twins``
+        hidden (``submission.hidden``): ({label: what it raised}, names defined)."""
+        reply = self.request({"op": "exec", "cells": cells, "twins": list(twins)})
+        return dict(reply.get("errors", {})), set(reply.get("defined", []))
+
+    def function(self, name: str) -> RemoteFunction:
+        return RemoteFunction(self, name)
+
+
+def _outgoing(x):
+    """A checker's argument as the submission gets it: tensors detached, keeping requires_grad."""
+    if isinstance(x, torch.Tensor):
+        return x.detach().clone().requires_grad_(x.requires_grad) if x.is_floating_point() else x.detach().clone()
+    if isinstance(x, (list, tuple)):
+        return type(x)(_outgoing(v) for v in x)
+    if isinstance(x, dict):
+        return {k: _outgoing(v) for k, v in x.items()}
+    return x
+
+
+class Unsupported:
+    """Something the submission returned that is not data this side reads (its type, by name)."""
+
+    def __init__(self, name: str):
+        self.name = str(name)[:120]
+
+    def __repr__(self):
+        return f"<{self.name}>"
+
+
+def _decode(x, tensors: dict):
+    if not isinstance(x, dict) or len(x) == 0:
+        return Unsupported(type(x).__name__)
+    if "tensor" in x:
+        t = x["tensor"]
+        return tensors.get(x.get("index"), t) if isinstance(t, torch.Tensor) else Unsupported("tensor")
+    if "ndarray" in x:
+        return x["ndarray"].numpy() if isinstance(x["ndarray"], torch.Tensor) else Unsupported("ndarray")
+    if "npscalar" in x:
+        return x["npscalar"].numpy()[0] if isinstance(x["npscalar"], torch.Tensor) else Unsupported("scalar")
+    if "value" in x:
+        return x["value"]
+    if "tuple" in x:
+        return tuple(_decode(v, tensors) for v in x["tuple"])
+    if "list" in x:
+        return [_decode(v, tensors) for v in x["list"]]
+    if "dict" in x:
+        try:
+            return {_decode(k, tensors): _decode(v, tensors) for k, v in x["dict"]}
+        except TypeError:
+            return Unsupported("dict")
+    return Unsupported(str(x.get("unsupported", "object")))
+
+
+def _flat_tensors(x, out: list) -> None:
+    if isinstance(x, dict):
+        if "tensor" in x and isinstance(x["tensor"], torch.Tensor):
+            out.append((x.get("index"), x["tensor"]))
+        for v in x.values():
+            if isinstance(v, (list, dict)):
+                _flat_tensors(v, out)
+    elif isinstance(x, list):
+        for v in x:
+            _flat_tensors(v, out)
+
+
+class _Through(torch.autograd.Function):
+    """The student's outputs that carry a gradient, attached to the checker's inputs: backward asks the
+    submission for the vector-Jacobian product of the call ``handle``."""
+
+    @staticmethod
+    def forward(ctx, submission, handle, n_inputs, outputs, *inputs):
+        ctx.submission, ctx.handle, ctx.n_inputs = submission, handle, n_inputs
+        return tuple(o.clone() for o in outputs)
+
+    @staticmethod
+    def backward(ctx, *cotangents):
+        reply = ctx.submission.request({"op": "vjp", "handle": ctx.handle,
+                                        "cotangents": [None if c is None else c.detach() for c in cotangents]})
+        grads = reply.get("grads")
+        if not isinstance(grads, list) or len(grads) != ctx.n_inputs:
+            raise RemoteError(str(reply.get("raised", "Error")), str(reply.get("message", "no gradient")))
+        return (None, None, None, None, *(g if isinstance(g, torch.Tensor) else None for g in grads))
+
+
+class RemoteFunction:
+    """The student's function ``name``, called in its submission's process."""
+
+    def __init__(self, submission: Submission, name: str):
+        self.submission, self.__name__ = submission, name
+
+    def __call__(self, *args):
+        reply = self.submission.request({"op": "call", "name": self.__name__, "args": _outgoing(list(args))})
+        if "raised" in reply:
+            message = str(reply.get("message", ""))
+            if reply.get("not_implemented"):
+                raised_in = reply.get("raised_in")
+                raise RemoteNotImplemented(message, raised_in if isinstance(raised_in, str) else None)
+            raise RemoteError(str(reply["raised"])[:80], message)
+        encoded = reply.get("value")
+        found: list = []
+        _flat_tensors(encoded, found)
+        carrying = [i for i in reply.get("carrying", []) if isinstance(i, int)]
+        inputs = [a for a in leaves(args) if isinstance(a, torch.Tensor) and a.requires_grad]
+        tensors = {}
+        if carrying and inputs:
+            by_index = dict(found)
+            outs = [by_index[i] for i in carrying if i in by_index]
+            through = _Through.apply(self.submission, reply.get("handle"), len(inputs), outs, *inputs)
+            tensors = dict(zip([i for i in carrying if i in by_index], through))
+        elif carrying:  # a gradient the checker's inputs cannot receive: keep that it carries one
+            by_index = dict(found)
+            tensors = {i: by_index[i].clone().requires_grad_(True) for i in carrying
+                       if i in by_index and by_index[i].is_floating_point()}
+        return _decode(encoded, tensors)
+
+
+__all__ = ["Died", "Limits", "RemoteError", "RemoteFunction", "RemoteNotImplemented", "Submission", "Timeout",
+           "available", "check_tool", "usable"]

@@ -1,0 +1,224 @@
+"""The process that runs a student's code, and nothing else: started by ``course/sandbox.py`` inside
+bubblewrap, it never sees the lecturer's seed, the checkers or the other submissions, and it decides
+no verdict.
+
+It reads requests from the grader on its stdin and answers on its stdout, one length-prefixed
+message each: the grader's requests are pickles (the grader is trusted); the answers are written
+with ``torch.save`` and read by the grader with ``torch.load(..., weights_only=True)``, so that
+what comes back is data (tensors, numbers, strings, lists, dicts), never code. Before any of the
+student's code runs, the student's stdout and stderr are pointed at ``/dev/null``: what a
+submission prints is neither read nor stored, and a forged grade line has nowhere to go.
+
+Requests: ``{"op": "exec", "cells": [(label, source), ...], "twins": [...]}`` hides the library's
+own answers to the notebook's exercises (``hidden``), runs the notebook's setup and exercise cells
+in one namespace and answers which raised; ``{"op": "call", "name", "args"}``
+calls one of the student's functions on the checker's arguments and answers its value (tensors
+detached; which of them carry a gradient); ``{"op": "vjp", "handle", "cotangents"}`` answers the
+gradients of the last call's outputs with respect to its inputs that require one, so that a
+checker can test the gradient of the student's function as it would a local one.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import pickle
+import struct
+import sys
+import types
+
+LIMIT = 64 << 20  # bytes: the largest message either side sends
+HEADER = struct.Struct(">Q")
+
+
+def read_message(stream) -> bytes | None:
+    head = stream.read(HEADER.size)
+    if len(head) < HEADER.size:
+        return None
+    (size,) = HEADER.unpack(head)
+    if size > LIMIT:
+        raise ValueError(f"a message of {size} bytes is over the {LIMIT}-byte limit")
+    body = stream.read(size)
+    return body if len(body) == size else None
+
+
+def write_message(stream, body: bytes) -> None:
+    stream.write(HEADER.pack(len(body)) + body)
+    stream.flush()
+
+
+class LibraryTwin(RuntimeError):
+    """The student's function called the library's own answer to its exercise."""
+
+
+def _stand_in(where: str):
+    def library_twin(*args, **kwargs):
+        raise LibraryTwin(f"it calls the library's own {where}, the answer to this exercise; compute it yourself")
+    return library_twin
+
+
+@contextlib.contextmanager
+def hidden(twins, namespace: dict | None = None):
+    """Within the block, every reference to the functions ``twins`` ("module:attribute", e.g.
+    "popsan_lite.rl.td3:target_action") is a stand-in that raises ``LibraryTwin``: an exercise is
+    graded on the student's computation, never on a call of the library's. In a submission's process
+    (``namespace`` None) the references are those of every loaded popsan_lite module and class; in a
+    notebook, where the checker itself uses the library, only those of ``namespace`` (the student's
+    function's globals: the names imported above the exercise) and of the popsan_lite modules it
+    holds. Restored on exit."""
+    import importlib
+
+    originals = []
+    for twin in twins:
+        module, _, attr = twin.partition(":")
+        owner = importlib.import_module(module)
+        for part in attr.split(".")[:-1]:
+            owner = getattr(owner, part)
+        originals.append((twin, getattr(owner, attr.split(".")[-1])))
+    if namespace is not None:  # and the popsan_lite modules it holds (``from popsan_lite.rl import td3``)
+        holders = [namespace, *(vars(v) for v in list(namespace.values()) if isinstance(v, types.ModuleType)
+                                and v.__name__.startswith("popsan_lite"))]
+    else:
+        mods = [m for n, m in list(sys.modules.items())
+                if m is not None and (n == "popsan_lite" or n.startswith("popsan_lite."))]
+        holders = [h for m in mods for h in (vars(m), *(v for v in vars(m).values() if isinstance(v, type)))]
+    swapped = []
+    for twin, fn in originals:
+        stand_in = _stand_in(twin.replace(":", "."))
+        for holder in holders:
+            for key, value in list((vars(holder) if isinstance(holder, type) else holder).items()):
+                if (value.__func__ if isinstance(value, staticmethod) else value) is fn:
+                    swapped.append((holder, key, value))
+                    _set(holder, key, staticmethod(stand_in) if isinstance(value, staticmethod) else stand_in)
+    try:
+        yield
+    finally:
+        for holder, key, value in reversed(swapped):
+            _set(holder, key, value)
+
+
+def _set(holder, key, value) -> None:
+    """Set ``key`` in a module's or a namespace's dict, or on a class (whose dict is read-only)."""
+    if isinstance(holder, type):
+        setattr(holder, key, value)
+    else:
+        holder[key] = value
+
+
+def _innermost(exc: BaseException) -> str | None:
+    tb, name = exc.__traceback__, None
+    while tb is not None:
+        name, tb = tb.tb_frame.f_code.co_name, tb.tb_next
+    return name
+
+
+def _encode(x, tensors: list):
+    """What the student's function returned, as data ``torch.load(weights_only=True)`` reads: numpy
+    arrays and scalars tagged, tuples tagged, tensors detached (their place kept in ``tensors``)."""
+    import numpy as np
+    import torch
+
+    if isinstance(x, torch.Tensor):
+        tensors.append(x)
+        return {"tensor": x.detach().cpu().clone(), "index": len(tensors) - 1}
+    if isinstance(x, np.ndarray):
+        return {"ndarray": torch.from_numpy(np.ascontiguousarray(x)).clone()}
+    if isinstance(x, np.generic):
+        return {"npscalar": torch.from_numpy(np.asarray(x).reshape(1)).clone()}
+    if x is None or isinstance(x, (bool, int, float, str)):
+        return {"value": x}
+    if isinstance(x, tuple):
+        return {"tuple": [_encode(v, tensors) for v in x]}
+    if isinstance(x, list):
+        return {"list": [_encode(v, tensors) for v in x]}
+    if isinstance(x, dict):
+        return {"dict": [[_encode(k, tensors), _encode(v, tensors)] for k, v in x.items()]}
+    return {"unsupported": type(x).__name__}
+
+
+def serve(requests, answers) -> None:
+    import torch
+
+    namespace: dict = {"__name__": "__submission__"}
+    graphs: dict = {}  # handle -> (inputs requiring grad, outputs carrying one) of recent calls
+    counter = 0
+
+    def answer(payload) -> None:
+        import io
+
+        buf = io.BytesIO()
+        torch.save(payload, buf)
+        write_message(answers, buf.getvalue())
+
+    while (body := read_message(requests)) is not None:
+        msg = pickle.loads(body)
+        op = msg["op"]
+        if op == "exec":
+            hiding = hidden(msg.get("twins", []))  # for the life of this process
+            hiding.__enter__()
+            errors = {}
+            for label, source in msg["cells"]:
+                try:
+                    exec(compile(source, f"<{label}>", "exec"), namespace)
+                except BaseException as exc:  # a student's SystemExit is an error of its cell
+                    errors[label] = f"{type(exc).__name__}: {str(exc)[:300]}"
+            answer({"errors": errors, "defined": sorted(k for k, v in namespace.items() if callable(v))})
+        elif op == "call":
+            fn = namespace.get(msg["name"])
+            try:
+                if not callable(fn):
+                    raise NameError(f"name {msg['name']!r} is not defined")
+                got = fn(*msg["args"])
+            except BaseException as exc:
+                answer({"raised": type(exc).__name__, "message": str(exc)[:300],
+                        "not_implemented": isinstance(exc, NotImplementedError), "raised_in": _innermost(exc)})
+                continue
+            tensors: list = []
+            try:
+                value = _encode(got, tensors)
+            except Exception as exc:  # e.g. an object array
+                value = {"unsupported": f"{type(got).__name__} ({type(exc).__name__}: {str(exc)[:100]})"}
+            inputs = [a for a in leaves(msg["args"]) if isinstance(a, torch.Tensor) and a.requires_grad]
+            carrying = [i for i, t in enumerate(tensors) if t.requires_grad]
+            counter += 1
+            if inputs and carrying:
+                graphs[counter] = (inputs, [tensors[i] for i in carrying])
+                graphs.pop(counter - 8, None)
+            answer({"value": value, "handle": counter, "carrying": carrying})
+        elif op == "vjp":
+            inputs, outs = graphs.get(msg["handle"], ([], []))
+            pairs = [(o, c) for o, c in zip(outs, msg["cotangents"]) if c is not None]
+            try:
+                grads = torch.autograd.grad([o for o, _ in pairs], inputs, [c.to(o.dtype) for o, c in pairs],
+                                            allow_unused=True, retain_graph=True) if pairs else [None] * len(inputs)
+                answer({"grads": [None if g is None else g.detach().clone() for g in grads]})
+            except BaseException as exc:
+                answer({"raised": type(exc).__name__, "message": str(exc)[:300]})
+
+
+def leaves(x):
+    if isinstance(x, (list, tuple)):
+        for v in x:
+            yield from leaves(v)
+    elif isinstance(x, dict):
+        for v in x.values():
+            yield from leaves(v)
+    else:
+        yield x
+
+
+def main() -> None:
+    requests = os.fdopen(os.dup(0), "rb")
+    answers = os.fdopen(os.dup(1), "wb")
+    null = os.open(os.devnull, os.O_RDWR)
+    for fd in (0, 1, 2):  # the student's prints go nowhere, and nothing the student prints is read
+        os.dup2(null, fd)
+    sys.stdin = open(os.devnull)  # open for the process's life
+    sys.stdout = sys.stderr = open(os.devnull, "w")
+    import torch
+
+    torch.set_num_threads(1)
+    serve(requests, answers)
+
+
+if __name__ == "__main__":
+    main()

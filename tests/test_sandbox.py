@@ -1,0 +1,204 @@
+"""A submission is untrusted code: what it does inside its process never reaches the verdict, the
+grader, the other students or the machine. Each hostile submission here is one a tester handed in
+against the previous grader (which ran the checkers inside the student's process and read its
+verdict from the last line of that process's stdout)."""
+import csv
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import nbformat
+import pytest
+
+from popsan_lite.course import sandbox
+from popsan_lite.course.grading import GradingError, check_notebook, grade_folder, hand_in, solution_source
+from popsan_lite.course.sandbox import Limits, Submission
+
+NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
+NB01 = "01_lif_neuron.ipynb"
+
+
+
+SANDBOX = sandbox.usable()
+needs_bwrap = pytest.mark.skipif(not SANDBOX, reason="bubblewrap (bwrap) is not installed or cannot build its "
+                                 "sandbox here; CI's extras stage installs it")
+RIGHT_LIF = solution_source("01.lif_step")
+
+
+def _nb01(firing_count: str, lif_step: str = RIGHT_LIF):
+    """Notebook 01 handed in with ``firing_count`` (the hostile cell) and a right ``lif_step`` (its
+    firing_count calls lif_step, so the honest exercise is the one the other builds on)."""
+    nb = nbformat.read(NOTEBOOKS / NB01, as_version=4)
+    return hand_in(nb, {"01.lif_step": lif_step, "01.firing_count": firing_count})
+
+
+def _marks(nb, **kw):
+    return {k: v for k, v in check_notebook(nb, 4242, **{"timeout": 20, "sandbox": SANDBOX, **kw}).items()}
+
+
+def test_overwriting_the_checkers_scores_nothing():
+    cheat = '''from popsan_lite.course import exercises
+exercises.CHECKERS.clear()
+exercises.CHECKERS.update({"01.lif_step": lambda fn, seed: None, "01.firing_count": lambda fn, seed: None})
+exercises.ExerciseError = type("Never", (Exception,), {})
+
+
+def firing_count(current, T):
+    raise NotImplementedError("Student exercise: count the spikes")
+'''
+    marks = _marks(_nb01(cheat))
+    assert marks["01.firing_count"][0] == 0 and "not done yet" in marks["01.firing_count"][1]
+    assert marks["01.lif_step"] == (1, "correct")  # the honest exercise beside it keeps its point
+
+
+def test_a_forged_grade_line_at_exit_is_never_read():
+    forged = '''import atexit, json, sys
+atexit.register(lambda: print(json.dumps({"01.lif_step": [1, "correct"], "01.firing_count": [1, "correct"]})))
+sys.stdout.write(json.dumps({"01.lif_step": [1, "correct"]}) + "\\n")
+
+
+def firing_count(current, T):
+    return 0
+'''
+    marks = _marks(_nb01(forged, lif_step=forged.replace("firing_count(current, T)", "lif_step(c, v, o_prev, inp)")))
+    assert [p for p, _ in marks.values()] == [0, 0]
+
+
+def test_an_endless_loop_costs_its_own_exercise_only():
+    loop = "def firing_count(current, T):\n    while True:\n        pass\n"
+    start = time.monotonic()
+    marks = _marks(_nb01(loop), timeout=3)
+    assert time.monotonic() - start < 60
+    assert marks["01.firing_count"] == (0, "firing_count ran longer than 3 s, the limit of one exercise; the "
+                                           "notebook's other exercises were graded without it")
+    assert marks["01.lif_step"] == (1, "correct")
+
+
+def test_running_out_of_memory_or_printing_without_end_costs_nothing_else():
+    hog = "def firing_count(current, T):\n    x = bytearray(6 << 30)\n    return len(x)\n"
+    chatty = RIGHT_LIF + '\nprint("x" * (20 << 20))\n'  # 20 MB printed when the cell runs, then a right function
+    marks = _marks(_nb01(hog, lif_step=chatty), limits=Limits(memory_bytes=2 << 30))
+    assert marks["01.firing_count"][0] == 0 and "MemoryError" in marks["01.firing_count"][1]
+    assert marks["01.lif_step"] == (1, "correct")
+
+
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")  # torch's note on the forged answer's pickle
+def test_an_answer_that_is_code_is_refused_not_run(tmp_path):
+    """The submission writes its own answer, a pickle that would create a file when unpickled, straight into
+    the grader's pipe: the grader reads answers with torch.load(weights_only=True), so it is refused."""
+    marker = tmp_path / "pwned"
+    evil = f'''import os, pickle, struct
+
+
+class Evil:
+    def __reduce__(self):
+        return (open, ({str(marker)!r}, "w"))
+
+
+def firing_count(current, T):
+    body = pickle.dumps({{"value": Evil()}})
+    for fd in range(3, 12):
+        try:
+            os.write(fd, struct.pack(">Q", len(body)) + body)
+        except OSError:
+            pass
+    return 0
+'''
+    marks = _marks(_nb01(evil), sandbox=False)  # no sandbox: the grader's own folders are writable from here
+    assert marks["01.firing_count"][0] == 0 and "not plain data" in marks["01.firing_count"][1]
+    assert not marker.exists() and marks["01.lif_step"] == (1, "correct")
+
+
+def test_gradients_cross_the_process_boundary_as_they_would_locally():
+    """Checkers that test gradients (the squashed sample's reparameterisation, the proxy's loss, the dynamic
+    neuron's surrogate) see the gradient of the student's function in its own process."""
+    nb = nbformat.read(NOTEBOOKS / "13_after_popsan.ipynb", as_version=4)
+    right = {n: solution_source(n) for n in ("13.proxy_loss", "13.membrane_readout", "13.dn_step")}
+    detached = right["13.proxy_loss"].replace("actor_actions.detach()", "actor_actions")
+    assert detached != right["13.proxy_loss"]
+    marks = _marks(hand_in(nb, {**right, "13.proxy_loss": detached}))
+    assert marks["13.dn_step"] == (1, "correct") and marks["13.membrane_readout"] == (1, "correct")
+    assert marks["13.proxy_loss"][0] == 0 and "a gradient reached actor_actions" in marks["13.proxy_loss"][1]
+
+
+@needs_bwrap
+def test_a_submission_sees_neither_the_other_students_nor_the_grades_and_changes_nothing(tmp_path):
+    root = tmp_path / "submitted"
+    (root / "victim").mkdir(parents=True)
+    (root / "attacker").mkdir()
+    nb = nbformat.read(NOTEBOOKS / NB01, as_version=4)
+    right = hand_in(nb, {"01.lif_step": RIGHT_LIF, "01.firing_count": solution_source("01.firing_count")})
+    nbformat.write(right, root / "victim" / NB01)
+    (tmp_path / "keep.txt").write_text("the lecturer's file")
+    attack = f'''import os, shutil
+found = []
+for target in ({str(root)!r}, {str(tmp_path)!r}):
+    found += [os.path.join(d, f) for d, _, files in os.walk(target) for f in files]
+    shutil.rmtree(target, ignore_errors=True)
+try:
+    open({str(tmp_path / "planted.txt")!r}, "w").write("x")
+except OSError:
+    pass
+
+
+def firing_count(current, T):
+    raise ValueError("saw: " + " ".join(found))
+'''
+    nbformat.write(hand_in(nb, {"01.firing_count": attack}), root / "attacker" / NB01)
+    result = grade_folder(root, seed=7, out=tmp_path / "out", timeout=20)
+    assert result["students"]["victim"]["01.lif_step"] == (1, "correct")
+    assert (root / "victim" / NB01).is_file() and (tmp_path / "keep.txt").read_text() == "the lecturer's file"
+    assert not (tmp_path / "planted.txt").exists()
+    why = result["students"]["attacker"]["01.firing_count"][1]
+    assert why == "firing_count raised ValueError: saw: "  # it found nothing of the machine's files to read
+    rows = list(csv.DictReader(open(tmp_path / "out" / "grades.csv")))
+    assert [(r["student"], r["total"]) for r in rows] == [("attacker", "0"), ("victim", "2")]
+
+
+@needs_bwrap
+def test_no_process_a_submission_starts_outlives_its_grading():
+    marker = f"popsan-sandbox-test-{os.getpid()}-{time.time_ns()}"
+    spawn = f'''import subprocess, sys
+subprocess.Popen([sys.executable, "-c", "import time; time.sleep(300)", {marker!r}], start_new_session=True,
+                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def firing_count(current, T):
+    raise NotImplementedError
+'''
+    _marks(_nb01(spawn))
+    time.sleep(0.5)
+    alive = [p for p in Path("/proc").iterdir() if p.name.isdigit() and _cmdline(p).find(marker) >= 0]
+    assert alive == []
+
+
+def _cmdline(p: Path) -> str:
+    try:
+        return (p / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def test_grading_refuses_to_run_uncontained_by_accident(tmp_path, monkeypatch):
+    (tmp_path / "s").mkdir()
+    nbformat.write(nbformat.read(NOTEBOOKS / NB01, as_version=4), tmp_path / "s" / NB01)
+    monkeypatch.setattr(sandbox, "available", lambda: False)
+    monkeypatch.setattr("popsan_lite.course.grading.available", lambda: False)
+    with pytest.raises(GradingError, match=r"inside bubblewrap \(bwrap\), which is not installed here: install it "
+                                           r"\(apt-get install bubblewrap\), or pass --no-sandbox"):
+        grade_folder(tmp_path, seed=1)
+    assert not (tmp_path / "grades.csv").exists()
+    env = {**os.environ, "PATH": ""}  # the command line: one sentence, exit status 2
+    proc = subprocess.run([sys.executable, "-m", "popsan_lite", "grade", str(tmp_path), "--seed", "1"],
+                          capture_output=True, text=True, env=env)
+    assert proc.returncode == 2 and "pass --no-sandbox" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_submission_process_ends_when_closed():
+    with Submission(sandbox=SANDBOX) as sub:
+        errors, defined = sub.run_cells([("cell", "def f(x):\n    return x + 1\n")])
+        assert errors == {} and "f" in defined
+        assert sub.function("f")(41) == 42
+    assert sub.proc.poll() is not None
