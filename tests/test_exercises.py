@@ -48,6 +48,29 @@ def test_a_find_the_bug_starter_runs_and_its_checker_names_the_bug(name, lesson)
             ex.CHECKERS[name](starter, seed)
 
 
+# what gives each bug's fix away: none of it may appear in what the notebook prints for the untouched starter
+FIXES = {"04.polyak_average": ("swapped", "multiplies the *old target*"), "05.squashed_sample": ("rsample", "sample()"),
+         "06.bootstrap_values": ("v_step", "bootstrap it from"), "07.choose_and_report": ("held-out", "biased upward")}
+
+
+@pytest.mark.parametrize("name", sorted(FIXES))
+def test_a_find_the_bug_check_prints_the_symptom_never_the_fix(name, capsys):
+    """The notebook's check cell on the untouched starter (and so the student site's executed output) says
+    that the bug is still there and what it does, not where it is or how to fix it."""
+    import nbformat
+
+    from popsan_lite.course.grading import exercise_cells
+    from popsan_lite.course.paths import NOTEBOOKS
+    nb = nbformat.read(next(NOTEBOOKS.glob(f"{name[:2]}_*.ipynb")), as_version=4)
+    namespace = {}
+    exec(nb.cells[exercise_cells(nb)[name]].source, namespace)
+    assert ex.exercise(name, namespace[name.split(".")[1]]) is False
+    printed = capsys.readouterr().out
+    assert printed.startswith(f"Not yet: {name.split('.')[1]}: still buggy: ")
+    assert not [fix for fix in FIXES[name] if fix in printed], printed
+    assert set(FIXES) == {b[0] for b in BUGS}
+
+
 def _detached_sample(mu, log_std):
     u = (mu + log_std.exp() * torch.randn_like(mu)).detach()
     return torch.tanh(u), u

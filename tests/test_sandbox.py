@@ -202,3 +202,21 @@ def test_a_submission_process_ends_when_closed():
         assert errors == {} and "f" in defined
         assert sub.function("f")(41) == 42
     assert sub.proc.poll() is not None
+
+
+def test_a_constant_from_a_helper_cell_is_there_when_graded_as_in_the_notebook():
+    """A right lif_step that reads constants computed in an untagged cell (one that also trains and prints) passed
+    in the notebook and scored 0 under grade, a NameError: grading now runs that cell's setup statements."""
+    nb = _nb01(solution_source("01.firing_count"), lif_step='''def lif_step(c, v, o_prev, inp):
+    c = MY_DC * c + inp
+    v = MY_DV * v * (1 - o_prev) + c
+    return c, v, (v > THRESHOLD).to(v.dtype)
+''')
+    at = next(i for i, c in enumerate(nb.cells) if "def lif_step" in c.source)
+    helper = "import math\nMY_DC = 1 - 0.5\nMY_DV = float(math.sqrt(0.5625))\nTHRESHOLD = 0.5\nprint(MY_DC)\nfor _ in range(10**12):\n    pass\n"
+    nb.cells.insert(at, nbformat.v4.new_code_cell(helper))
+    marks = _marks(nb, timeout=10)
+    assert marks == {"01.firing_count": (1, "correct"), "01.lif_step": (1, "correct")}
+    nb.cells[at].source = "MY_DC, MY_DV = 0.5, 0.75\n"  # THRESHOLD is nowhere: the feedback says where to define it
+    why = _marks(nb, timeout=10)["01.lif_step"][1]
+    assert "raised NameError: name 'THRESHOLD' is not defined (grading runs the notebook's imports" in why

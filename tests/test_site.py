@@ -8,6 +8,7 @@ browser is absent."""
 import functools
 import http.server
 import os
+import re
 import shutil
 import threading
 from pathlib import Path
@@ -79,7 +80,10 @@ def test_the_site_has_every_notebook_and_the_course_guide(site):
     assert "index.html" in names and "course.html" in names
     for nb in sorted((REPO / "notebooks").glob("[0-9][0-9]_*.ipynb")):
         assert f"notebooks/{nb.stem}.html" in names, nb.stem
-    assert not [n for n in names if n.startswith(("solutions/", "instructor/"))]  # no solution, no instructor pack
+    assert not [n for n in names if n.startswith("solutions/")]  # no solution
+    # of the instructor pack, only what course.md sends students to: the primer, the problem sets, the capstone
+    assert sorted(n for n in names if n.startswith("instructor/")) == [
+        "instructor/capstone.html", "instructor/problem_sets.html", "instructor/rl_primer.html"]
     for readme in sorted((REPO / "notebooks" / "results").glob("*/README.md")):  # a page per committed result
         assert f"results/{readme.parent.name}/README.html" in names, readme.parent.name
     # no solution's body on any page: each solution's last code line appears on no page of the student site
@@ -105,9 +109,11 @@ def test_the_instructor_site_adds_a_solution_page_per_notebook(tmp_path):
         src.mkdir()
         stage(src, executed, instructor=flag)
         pages = sorted(p.stem for p in (src / "solutions").glob("*.md")) if flag else []
-        assert (src / "solutions").exists() == flag and (src / "instructor").exists() == flag
+        assert (src / "solutions").exists() == flag
         assert ("solutions/nb05" in (src / "index.md").read_text()) == flag
         assert ("instructor/lectures" in (src / "index.md").read_text()) == flag
+        assert (src / "instructor" / "think_key.md").exists() == flag  # no answer key on the student site
+        assert "instructor/rl_primer" in (src / "index.md").read_text()
     want = sorted(p.stem for p in (REPO / "notebooks" / "solutions").glob("nb[0-9][0-9].py"))
     assert pages == want and len(want) == len(list((REPO / "notebooks").glob("[0-9][0-9]_*.ipynb")))
     sol = (tmp_path / "srcTrue" / "solutions" / "nb05.md").read_text()
@@ -200,3 +206,24 @@ def test_notebook_pages_have_download_and_colab_buttons_and_the_home_page_links_
     nb12 = (root / "notebooks" / "12_reproduction_at_scale.html").read_text()
     assert "| TD3 PopSAN" not in nb12, "the results table is printed as raw Markdown"
     assert "<td><p>TD3 PopSAN</p></td>" in nb12  # a table cell of the rendered table
+
+
+def test_the_site_boxes_every_exercise_and_folds_the_set_up_cells(tmp_path):
+    """On the site, each exercise's prompt is an admonition box, the Colab install cell is removed, the parameters
+    folded and the mode cell's code folded (its printed budget stays); the committed notebook is unchanged."""
+    import nbformat
+
+    from popsan_lite.course.site import for_the_site
+    for path in sorted((REPO / "notebooks").glob("[0-9][0-9]_*.ipynb")):
+        before = path.read_text()
+        for_the_site(path, tmp_path / path.name)
+        assert path.read_text() == before
+        nb = nbformat.read(tmp_path / path.name, as_version=4)
+        text = "\n".join(c.source for c in nb.cells if c.cell_type == "markdown")
+        original = "\n".join(c.source for c in nbformat.reads(before, as_version=4).cells if c.cell_type == "markdown")
+        headings = len(re.findall(r"^### (Exercise|Find the silent bug)", original, re.M))
+        assert text.count("`````{admonition} ") == headings > 0, path.name
+        assert text.count("`````{admonition}") * 2 == text.count("`````"), path.name  # every box closed
+        tags = [c.metadata.get("tags", []) for c in nb.cells[:4] if c.cell_type == "code"]
+        assert [{"remove-cell", "hide-cell", "hide-input"} & set(t) for t in tags] == [{"remove-cell"}, {"hide-cell"},
+                                                                                      {"hide-input"}], path.name

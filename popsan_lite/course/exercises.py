@@ -34,7 +34,13 @@ from .submission import hidden
 
 
 class ExerciseError(AssertionError):
-    """What is wrong with an exercise, in one sentence."""
+    """What is wrong with an exercise, in one sentence. A find-the-bug exercise's error also carries a
+    ``hint``: the symptom without the fix, which is all a notebook prints (the grader's feedback, given
+    after the deadline, keeps the whole sentence)."""
+
+    def __init__(self, message: str, hint: str | None = None):
+        super().__init__(message)
+        self.hint = hint
 
 
 def solution(name: str):
@@ -319,7 +325,10 @@ def check_polyak_average(fn, seed: int = 0) -> None:
         got = _call(fn, target.clone(), online.clone(), polyak, what=what)
         if _close(got, polyak * online + (1 - polyak) * target) and not _close(got, average(polyak)):
             raise ExerciseError(f"{what}: the weights are swapped: polyak ({polyak:.3f}) multiplies the *old target*, so it "
-                                "moves only (1 - polyak) of the way toward the online network per update")
+                                "moves only (1 - polyak) of the way toward the online network per update",
+                                hint=f"{what}: still buggy: after one update with polyak = {polyak:.3f} your target has "
+                                     f"moved {100 * polyak:.1f}% of the way to the online network; which weight "
+                                     "should the old target keep?")
         if _close(got, online):
             raise ExerciseError(f"{what}: a hard copy of the online network is not a soft update; keep polyak of the target")
         _hard_coded(what, got, average, {"polyak": polyak}, {"polyak": 0.995})
@@ -396,7 +405,9 @@ def check_squashed_sample(fn, seed: int = 0) -> None:
         raise ExerciseError(f"{what}: u must be a draw of N(mu, exp(log_std)) (its standardised values have mean 0, std 1)")
     if not a.requires_grad:
         raise ExerciseError(f"{what}: no gradient reaches mu or log_std: Normal.sample() (or a detached draw) cuts the "
-                            "graph; draw u = mu + exp(log_std) * noise (rsample) so the actor loss can train the mean")
+                            "graph; draw u = mu + exp(log_std) * noise (rsample) so the actor loss can train the mean",
+                            hint=f"{what}: still buggy: the action is right in distribution, but no gradient flows from "
+                                 "it back to mu or log_std, so SAC's actor loss could not move the policy")
     g_mu, g_ls = torch.autograd.grad(a.sum(), (mu, log_std), allow_unused=True)
     one_minus = (1 - a.detach() ** 2)
     if g_mu is None or not _close(g_mu, one_minus, atol=1e-5):
@@ -505,7 +516,9 @@ def check_bootstrap_values(fn, seed: int = 0) -> None:
         trunc, term = truncated.numpy(), terminated.numpy()
         if _close(got[trunc], 0.0 * v_step[trunc]):
             raise ExerciseError(f"{what}: a truncated episode did not end in a terminal state: bootstrap it from "
-                                "V(final observation), v_step, not 0 (a time limit is not a terminal state)")
+                                "V(final observation), v_step, not 0 (a time limit is not a terminal state)",
+                                hint=f"{what}: still buggy: an environment whose episode hit its time limit gets the "
+                                     "same next value as one whose episode ended in a terminal state")
         if _close(got[trunc], v_reset[trunc]):
             raise ExerciseError(f"{what}: v_reset is the value of the *next* episode's first observation; a truncated "
                                 "step bootstraps from the observation step returned, v_step")
@@ -600,7 +613,9 @@ def check_choose_and_report(fn, seed: int = 0) -> None:
             raise ExerciseError(f"{what}: g is the factor with the highest mean search return ({g_search} here)")
         if np.isclose(float(reported), search[g].mean()) and not np.isclose(search[g].mean(), heldout[g].mean()):
             raise ExerciseError(f"{what}: the search return of the chosen factor is the maximum of {len(factors)} noisy "
-                                "means, biased upward: report g's mean on the held-out episodes")
+                                "means, biased upward: report g's mean on the held-out episodes",
+                                hint=f"{what}: still buggy: the return you report for the chosen factor is higher, on "
+                                     "average, than that factor earns on episodes that played no part in choosing it")
         if not np.isclose(float(reported), heldout[g].mean()):
             raise ExerciseError(f"{what}: report the mean of heldout_returns[g]")
     _ok(what)
@@ -1005,5 +1020,5 @@ def exercise(name: str, fn, seed: int = 0) -> bool:
         _checked(name, fn, seed)
         return True
     except ExerciseError as err:
-        print(f"Not yet: {err}")
+        print(f"Not yet: {err.hint or err}")  # a find-the-bug exercise's symptom, never its fix
         return False

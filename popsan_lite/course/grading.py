@@ -3,8 +3,8 @@
 A notebook's exercise is a code cell tagged ``exercise`` (the starter: ``def name(...)`` that
 raises ``NotImplementedError``) and a later ``exercise("NN.name", name)`` call that checks it on
 the cases of seed 0. The grader reads a submitted notebook without running it: a contained process
-of its own (``course/sandbox.py``: bubblewrap, resource limits) runs the notebook's import cells
-and its ``exercise`` cells, and the checkers (``course/exercises.py``) run here, in the grader,
+of its own (``course/sandbox.py``: bubblewrap, resource limits) runs the notebook's imports,
+functions, classes and constants (``_setup``) and its ``exercise`` cells, and the checkers (``course/exercises.py``) run here, in the grader,
 calling the student's functions in that process with the lecturer's seed, so the cases are others
 than the ones in the student's copy and random over every argument; the verdict never depends on
 anything the submission's process prints or changes. One point per exercise: the checker's
@@ -35,7 +35,8 @@ from .sandbox import Died, Limits, Submission, Timeout, available, check_tool
 
 EXERCISE_TAG = "exercise"
 CHECK_CALL = re.compile(r"""exercise\(\s*["'](\d\d)\.(\w+)["']""")
-TIMEOUT = 60  # seconds per exercise (its checker's calls of the student's function, and its cells)
+TIMEOUT = 60  # seconds per exercise (its checker's calls of the student's function)
+STARTUP = 60  # seconds more for a submission's process to start (import torch) and run the notebook's set-up
 
 
 class GradingError(UsageError):
@@ -93,29 +94,51 @@ def hand_in(nb, sources: dict[str, str]):
     return nb
 
 
-def _literal(node) -> bool:
-    try:
-        ast.literal_eval(node)
+PURE_CALLS = {"abs", "float", "int", "max", "min", "round", "len", "tuple", "list", "range", "sum"}
+PURE_MODULES = {"math", "np", "numpy", "torch"}
+
+
+def _constant(node) -> bool:
+    """An expression that computes a constant: literals, names, arithmetic, indexing, and calls of a few
+    builtins or of math / numpy / torch (``DECAY = 1 - 2 ** -5``, ``TAU = -1 / math.log(D_V)``); no
+    comprehension, lambda or call of anything else, so no training loop hides in one."""
+    for sub in ast.walk(node):
+        if isinstance(sub, (ast.Lambda, ast.ListComp, ast.SetComp, ast.DictComp, ast.GeneratorExp, ast.NamedExpr,
+                            ast.Await, ast.Yield, ast.YieldFrom)):
+            return False
+        if isinstance(sub, ast.Call):
+            root = sub.func
+            while isinstance(root, ast.Attribute):
+                root = root.value
+            if not isinstance(root, ast.Name):
+                return False
+            if not ((isinstance(sub.func, ast.Name) and root.id in PURE_CALLS)
+                    or (isinstance(sub.func, ast.Attribute) and root.id in PURE_MODULES)):
+                return False
+    return True
+
+
+def _setup(node) -> bool:
+    """A statement that imports, defines a function or class, or assigns a constant (``_constant``)."""
+    if isinstance(node, (ast.Import, ast.ImportFrom, ast.FunctionDef, ast.ClassDef)):
         return True
-    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
-        return False
+    return isinstance(node, (ast.Assign, ast.AnnAssign)) and node.value is not None and _constant(node.value)
 
 
-def _setup_only(source: str) -> bool:
-    """A cell that only imports, defines functions or assigns literal constants (``D_C = 0.5``):
-    safe and quick to run, unlike a cell that trains."""
+def _setup_source(source: str) -> str:
+    """The setup statements of a cell (``_setup``), in order, as source: what the notebook defines
+    there for its exercises to use, without what it trains, plots or prints."""
     try:
         tree = ast.parse(source)
     except SyntaxError:
-        return False
-    ok = lambda n: (isinstance(n, (ast.Import, ast.ImportFrom, ast.FunctionDef))
-                    or (isinstance(n, ast.Assign) and _literal(n.value)))
-    return bool(tree.body) and all(ok(n) for n in tree.body)
+        return ""
+    return "\n".join(ast.get_source_segment(source, n, padded=False) or "" for n in tree.body if _setup(n))
 
 
 def _cells(nb) -> tuple[list[tuple[str, str]], dict[str, int]]:
-    """What a submission's process runs, in notebook order: its setup cells (imports, functions,
-    literal constants) and its exercise cells, each as (label, source); and {exercise: cell index}."""
+    """What a submission's process runs, in notebook order: the setup statements of its cells (imports,
+    functions, classes, constants; ``_setup``) and its exercise cells whole, each as (label, source); and
+    {exercise: cell index}."""
     cells = exercise_cells(nb)
     exercise_at = {i: name for name, i in cells.items()}
     plan = []
@@ -124,8 +147,8 @@ def _cells(nb) -> tuple[list[tuple[str, str]], dict[str, int]]:
             continue
         if i in exercise_at:
             plan.append((exercise_at[i], cell.source))
-        elif _setup_only(cell.source):
-            plan.append((f"cell {i}", cell.source))
+        elif setup := _setup_source(cell.source):
+            plan.append((f"cell {i}", setup))
     return plan, cells
 
 
@@ -145,14 +168,14 @@ def check_notebook(nb, seed: int, timeout: float = TIMEOUT, sandbox: bool = True
             func = name.split(".")[1]
             if submission is None:
                 submission = Submission(sandbox, limits or Limits())
-                submission.deadline = time.monotonic() + timeout
+                submission.deadline = time.monotonic() + timeout + STARTUP
                 try:
                     errors, defined = submission.run_cells(plan, [TWINS[n] for n in sorted(cells) if n in TWINS])
                 except (Timeout, Died) as why:
                     submission.close()
                     submission = None
-                    what = ("ran longer than " + f"{timeout:g} s") if isinstance(why, Timeout) else f"failed: {why}"
-                    results[name] = (0, f"running the notebook's cells {what}")
+                    what = f"ran longer than {timeout + STARTUP:g} s" if isinstance(why, Timeout) else f"failed: {why}"
+                    results[name] = (0, f"running the notebook's imports, functions, classes and constants {what}")
                     continue
             if name in errors:
                 results[name] = (0, f"the cell defining it raised {errors[name]}")
@@ -166,7 +189,11 @@ def check_notebook(nb, seed: int, timeout: float = TIMEOUT, sandbox: bool = True
                     CHECKERS[name](submission.function(func), seed)
                 results[name] = (1, "correct")
             except ExerciseError as err:
-                results[name] = (0, str(err))
+                why = str(err)
+                if "raised NameError" in why:
+                    why += (" (grading runs the notebook's imports, functions, classes and constants, not its other "
+                            "statements: define what the exercise needs in one of those, or in its own cell)")
+                results[name] = (0, why)
             except Timeout:
                 results[name] = (0, f"{func} ran longer than {timeout:g} s, the limit of one exercise; "
                                     "the notebook's other exercises were graded without it")

@@ -60,10 +60,15 @@ REFERENCE_PAGES = ("install", "teaching", "library", "cli", "runs", "sweeps", "n
                    "results", "benchmarks", "deviations", "testing")
 
 
+# the instructor pack's pages that students read (course.md links them): the week-0 primer, the problem sets
+# (their key stays in the pack) and the capstone brief
+STUDENT_PAGES = ("rl_primer", "problem_sets", "capstone")
+
+
 def stage(src: Path, executed: Path, instructor: bool = False) -> None:
-    """The Sphinx source folder: configuration, home page, course guide, executed notebooks,
-    results, the reference pages and the local MathJax; with ``instructor``, the solution pages and the instructor
-    pack too."""
+    """The Sphinx source folder: configuration, home page, course guide and the students' pages of the
+    instructor pack (``STUDENT_PAGES``), executed notebooks, results, the reference pages and the local
+    MathJax; with ``instructor``, the solution pages and the whole instructor pack instead."""
     try:
         import jupyter_server_mathjax
     except ImportError:
@@ -78,10 +83,15 @@ def stage(src: Path, executed: Path, instructor: bool = False) -> None:
     (src / "notebooks").mkdir()
     shutil.copytree(NOTEBOOKS / "figures", src / "notebooks" / "figures")  # the README's figure
     for nb in sorted(executed.glob("[0-9][0-9]_*.ipynb")):
-        shutil.copy(nb, src / "notebooks" / nb.name)
-    if instructor:  # the student site holds no solution and no instructor pack
+        for_the_site(nb, src / "notebooks" / nb.name)
+    if instructor:  # the student site holds no solution and, of the instructor pack, only the students' pages
         pages = write_solution_pages(src / "solutions") + write_instructor_pages(src / "instructor")
-        index = index.replace("course\n```", "course\n" + "\n".join(pages) + "\n```", 1)
+    else:
+        (src / "instructor").mkdir()
+        for name in STUDENT_PAGES:  # at the paths course.md links
+            shutil.copy(NOTEBOOKS / "instructor" / f"{name}.md", src / "instructor" / f"{name}.md")
+        pages = [f"instructor/{name}" for name in STUDENT_PAGES]
+    index = index.replace("course\n```", "course\n" + "\n".join(pages) + "\n```", 1)
     reference = [NOTEBOOKS / "reference" / f"{name}.md" for name in REFERENCE_PAGES]
     (src / "notebooks" / "reference").mkdir()  # the reference the README points to, in reading order
     for page in reference:
@@ -103,6 +113,38 @@ def stage(src: Path, executed: Path, instructor: bool = False) -> None:
     (src / "index.md").write_text(index.replace("```{include} ../README.md", "```{include} README.md"))
     mathjax = Path(jupyter_server_mathjax.__file__).parent / "static"
     shutil.copytree(mathjax, src / "_static" / "mathjax")
+
+
+EXERCISE_HEADING = re.compile(r"^### ((?:Exercise|Find the silent bug)\b.*)$", re.M)
+def _site_tag(cell) -> str | None:
+    tags = cell.metadata.get("tags", [])
+    if "setup" in tags:  # the install cell: for Colab, not for a reader of the site
+        return "remove-cell"
+    if "parameters" in tags:  # papermill's values, folded
+        return "hide-cell"
+    if "SMOKE = SMOKE or" in cell.source:  # the mode: its code folded, its printed budget visible
+        return "hide-input"
+    return None
+
+
+def for_the_site(path: Path, dest: Path) -> None:
+    """An executed notebook as the site shows it: each exercise (from its "### Exercise" or "### Find
+    the silent bug" heading to the next heading or the end of its cell) in a box, and the three set-up cells every notebook
+    opens with folded or removed (myst-nb's cell tags); the notebook itself is unchanged."""
+    import nbformat
+
+    nb = nbformat.read(path, as_version=4)
+    for cell in nb.cells:
+        if cell.cell_type == "markdown" and (m := EXERCISE_HEADING.search(cell.source)):
+            nxt = re.compile(r"^#{1,3} ", re.M).search(cell.source, m.end())
+            end = nxt.start() if nxt else len(cell.source)
+            body = cell.source[m.end():end].strip("\n")
+            cell.source = (cell.source[:m.start()] + f"`````{{admonition}} {m.group(1)}\n:class: tip\n\n{body}\n`````\n\n"
+                           + cell.source[end:])
+        elif cell.cell_type == "code":
+            if tag := _site_tag(cell):
+                cell.metadata["tags"] = sorted({*cell.metadata.get("tags", []), tag})
+    nbformat.write(nb, dest)
 
 
 def write_instructor_pages(dest: Path) -> list[str]:
