@@ -313,13 +313,13 @@ def export_nir_run(run_dir, out, policy: str = "best", dt: float = nir.DEFAULT_D
     output_file(out, "export-nir OUT", force)
     pol = load_run(run_dir, policy)
     net, _ = pol.popsan("export-nir")
-    if isinstance(net, ILCSAN):
-        raise UsageError(f"{run_dir} is an ILC-SAN run: export-nir writes PopSAN's feed-forward layers, and ILC-SAN's "
-                         "intra-layer (recurrent) synapses and membrane readout are not exported to NIR yet; loihi and "
-                         "energy deploy it")
-    return {"written": str(nir.export_nir(net, out, dt)), "layers": len(net.snn.layers), "dt_seconds": dt,
+    ilc = isinstance(net, ILCSAN)
+    return {"written": str(nir.export_nir(net, out, dt)), "layers": len(net.snn.layers) + ilc, "dt_seconds": dt,
             **pol.describe(),
-            "host": "population encoder and decoder stay on the host (graph metadata 'popsan_lite')"}
+            **({"recurrent": "the output layer's intra-layer synapses as a recurrent edge (one step of delay)"} if ilc
+               else {}),
+            "host": "population encoder and " + ("the membrane readout" if ilc else "decoder")
+                    + " stay on the host (graph metadata 'popsan_lite')"}
 
 
 @torch.no_grad()

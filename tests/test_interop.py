@@ -153,3 +153,91 @@ def test_a_network_exported_by_snntorch_loads_into_popsan_lite():
     for k in range(2):
         assert torch.equal(torch.stack(rec[k]), trains[k]), k
     assert trains[0].sum() > 0
+
+
+# -- ILC-SAN: a recurrent edge (the output layer's intra-layer synapses) --------------------------------------
+@pytest.fixture(scope="module")
+def ilcsan(tmp_path_factory):
+    """An ILC-SAN with strong intra-layer weights (so the recurrent edge decides spikes), exported, with the
+    spike trains of many observations, and the same network's trains with the recurrent edge cut."""
+    from popsan_lite.neuromorphic.nir import export_nir
+    from popsan_lite.snn.ilcsan import ILCSAN
+    torch.manual_seed(4)
+    net = ILCSAN(4, 2, hidden=(32, 32), readout="max-mem")
+    with torch.no_grad():
+        net.out.conn_weight.mul_(3.0)
+    path = export_nir(net, tmp_path_factory.mktemp("nir") / "ilcsan.nir")
+    obs = torch.randn(256, 4) * 1.5
+    with torch.no_grad():
+        actions, spikes = net(obs, return_spikes=True)
+        cut = ILCSAN(4, 2, hidden=(32, 32), connections="none")
+        cut.load_state_dict({k: v for k, v in net.state_dict().items() if not k.startswith("out.conn")}, strict=False)
+        cut.out.fc.bias.add_(net.out.conn_bias)
+        _, uncut = cut(obs, return_spikes=True)
+    assert not torch.equal(uncut["layer3"], spikes["layer3"])  # the recurrent edge changes the output spikes
+    return {"path": path, "net": net, "obs": obs, "actions": actions, "spikes": spikes}
+
+
+def ilcsan_actions(net, out_spikes):
+    """ILC-SAN's host-side readout on an output spike train (T, B, act_dim * out_pop)."""
+    from popsan_lite.snn.ilcsan import membrane_readout
+    with torch.no_grad():
+        v = torch.cumsum(torch.stack([net.decoder(o) for o in out_spikes]), 0)
+        return net.act_limit * torch.tanh(membrane_readout(v, net.readout))
+
+
+def test_an_ilcsan_graph_carries_its_recurrent_edge_and_reads_back(ilcsan):
+    graph = nir.read(ilcsan["path"])
+    assert ("lif3", "rec3") in graph.edges and ("rec3", "lif3") in graph.edges
+    assert isinstance(graph.nodes["rec3"], nir.Linear) and graph.nodes["rec3"].weight.shape == (20, 20)
+    w = graph.nodes["rec3"].weight
+    assert np.count_nonzero(w[:10, 10:]) == 0 and np.count_nonzero(w[10:, :10]) == 0  # within each population only
+    assert graph.metadata["popsan_lite"]["design"] == "ilcsan"
+    back = from_nir(ilcsan["path"])
+    with torch.no_grad():
+        got, spikes = back(ilcsan["obs"], return_spikes=True)
+    assert all(torch.equal(spikes[k], ilcsan["spikes"][k]) for k in ilcsan["spikes"])
+    assert torch.allclose(got, ilcsan["actions"], atol=1e-6)
+    assert torch.allclose(ilcsan_actions(ilcsan["net"], ilcsan["spikes"]["layer3"]), ilcsan["actions"], atol=1e-6)
+
+
+def _stateful_run(module, x):
+    out, state = [], None
+    with torch.no_grad():
+        for t in range(x.shape[0]):
+            o, state = module(x[t], state)
+            out.append(o)
+    return torch.stack(out).float()
+
+
+def test_spikingjelly_and_norse_load_the_recurrent_graph_spike_for_spike(ilcsan):
+    """Both execute the lif3 -> rec3 -> lif3 edge with one step of delay, as ILC-SAN computes it."""
+    x, ran = ilcsan["spikes"]["input"], 0
+    if _has("spikingjelly"):
+        from spikingjelly.activation_based.nir_exchange import import_from_nir
+        got = _stateful_run(import_from_nir(nir.read(ilcsan["path"]), dt=DEFAULT_DT), x)
+        assert torch.equal(got, ilcsan["spikes"]["layer3"])
+        assert torch.allclose(ilcsan_actions(ilcsan["net"], got), ilcsan["actions"], atol=1e-6)
+        ran += 1
+    if _has("norse"):
+        import norse.torch as norse
+        got = _stateful_run(norse.from_nir(nir.read(ilcsan["path"]), dt=DEFAULT_DT), x)
+        assert torch.equal(got, ilcsan["spikes"]["layer3"])
+        assert torch.allclose(ilcsan_actions(ilcsan["net"], got), ilcsan["actions"], atol=1e-6)
+        ran += 1
+    if not ran:
+        pytest.skip("neither spikingjelly nor norse (the interop extra) is installed")
+
+
+def test_snntorch_does_not_yet_load_a_recurrent_graph(ilcsan):
+    """snnTorch 1.0.0 wraps lif3 and rec3 into an RSynaptic sub-graph that nirtorch 2.6 cannot build. When this
+    starts to pass through, snnTorch loads recurrent graphs: update notebooks/reference/nir.md and test it."""
+    pytest.importorskip("snntorch")
+    from snntorch.import_nir import import_from_nir
+    with pytest.raises(AttributeError, match="'GraphModule' object has no attribute 'items'"):
+        import_from_nir(nir.read(ilcsan["path"]))
+
+
+def _has(name: str) -> bool:
+    import importlib.util
+    return importlib.util.find_spec(name) is not None

@@ -325,16 +325,22 @@ def test_ilcsan_chip_counts_its_intra_layer_synapses():
     assert rec > 0 and sim.counters.synaptic_ops == ff + bias + rec
 
 
-def test_ilcsan_deploys_and_says_what_it_does_not_export(tmp_path, capsys):
+def test_ilcsan_deploys_exports_and_says_what_it_does_not_map(tmp_path, capsys):
+    pytest.importorskip("nir")
+    from popsan_lite.neuromorphic.nir import from_nir
     train(make_config("td3", "ilcsan", "Pendulum-v1", **{**TINY, "steps": 200}), tmp_path / "ilc", progress=False)
     assert main(["loihi", str(tmp_path / "ilc"), "--episodes", "1"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert len(out["layer_scales"]) == 3 and out["loihi"]["mean_return"] < 0
-    assert main(["export-nir", str(tmp_path / "ilc"), str(tmp_path / "x.nir")]) == 2
-    assert "intra-layer (recurrent) synapses and membrane readout are not exported to NIR yet" in capsys.readouterr().err
+    assert main(["export-nir", str(tmp_path / "ilc"), str(tmp_path / "x.nir")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["layers"] == 3 and "recurrent edge" in out["recurrent"] and "membrane readout" in out["host"]
+    net, _ = load_run(tmp_path / "ilc").popsan()
+    obs = torch.randn(32, 3)
+    with torch.no_grad():
+        assert torch.allclose(from_nir(tmp_path / "x.nir")(obs), net(obs), atol=1e-6)
     assert main(["energy", str(tmp_path / "ilc"), "--backend", "sanafe"]) == 2
     assert "only the op-count model simulates" in capsys.readouterr().err
-    assert not (tmp_path / "x.nir").exists()
 
 
 def test_what_does_not_deploy_says_why(tmp_path, capsys):

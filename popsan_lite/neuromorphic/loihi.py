@@ -179,13 +179,10 @@ class LoihiPopSAN:
         for layer in [*net.snn.layers, *([net.out] if isinstance(net, ILCSAN) else [])]:
             W, b, rec = f64(layer.fc.weight), f64(layer.fc.bias), None
             if isinstance(net, ILCSAN) and layer is net.out:  # the intra-layer synapses, block-diagonal per action
-                if layer.conn_bias is not None:
-                    b = b + f64(layer.conn_bias)  # the two biases add into the same current at every step
-                if layer.conn_weight is not None:
-                    blocks = f64(layer.conn_weight * layer.mask)
-                    rec = np.zeros((W.shape[0], W.shape[0]))
-                    for j, block in enumerate(blocks):
-                        rec[j * layer.pop:(j + 1) * layer.pop, j * layer.pop:(j + 1) * layer.pop] = block
+                rec_w, rec_b = layer.dense()
+                if rec_b is not None:
+                    b = b + f64(rec_b)  # the two biases add into the same current at every step
+                rec = None if rec_w is None else f64(rec_w)
             if self.opt.quantize:
                 self.layers.append(map_layer(W, b, self.v_th, rec))
             else:

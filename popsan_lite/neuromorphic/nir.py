@@ -22,6 +22,15 @@ reset is to 0 (hard) and the threshold strict. ``dt`` defaults to 1e-4 s (snnTor
 SpikingJelly's default); the metadata records it with the integration rule. A simulator that
 integrates v with the previous step's current, resets by subtraction or emits several spikes per
 step differs (the interoperability table of notebooks/reference/nir.md says which libraries do).
+
+ILC-SAN (``snn/ilcsan.py``) adds one recurrent edge: its output layer's spikes of step t reach the same
+layer's current at step t + 1 through ``rec{K}``, a NIR Linear holding W_c as one block-diagonal matrix
+(each action's population to itself), ``lif{K} -> rec{K} -> lif{K}``; b_c adds to the same current at
+every step, so it is folded into ``affine{K}``'s bias. Its readout, the non-spiking integrator
+V_t = V_(t-1) + W_d o_t + b_d read as last-mem, mean-mem or max-mem, runs on the host from the output
+spikes of every step, as on the chip (``neuromorphic/loihi.py``): it is a linear function of the spike
+train that no spiking node needs to compute, and a NIR integrator node would not carry the max-mem
+readout; its parameters travel in the metadata with the decoder's.
 """
 from __future__ import annotations
 
@@ -31,6 +40,7 @@ import numpy as np
 import torch
 
 from ..files import atomic_path
+from ..snn.ilcsan import ILCSAN
 from ..snn.networks import PopSAN, SpikingMLP
 from ..snn.neurons import check_hard_reset
 
@@ -40,8 +50,9 @@ INTEGRATION = ("forward Euler at step dt; the voltage update uses this step's cu
                "hard reset to v_reset = 0; spike when v > v_threshold (strict)")
 
 
-def to_nir(net: PopSAN, dt: float = DEFAULT_DT):
-    """The spiking layers of ``net`` as a NIR graph with time constants in seconds for step ``dt``."""
+def to_nir(net: PopSAN | ILCSAN, dt: float = DEFAULT_DT):
+    """The spiking layers of ``net`` (a PopSAN or an ILC-SAN) as a NIR graph with time constants in
+    seconds for step ``dt``."""
     import nir
 
     if not dt > 0:
@@ -53,16 +64,25 @@ def to_nir(net: PopSAN, dt: float = DEFAULT_DT):
     n_in = net.snn.layers[0].fc.in_features
     nodes = {"input": nir.Input(input_type={"input": np.array([n_in])})}
     edges, prev = [], "input"
-    for k, layer in enumerate(net.snn.layers, start=1):
+    ilc = isinstance(net, ILCSAN)
+    layers = [*net.snn.layers, *([net.out] if ilc else [])]
+    for k, layer in enumerate(layers, start=1):
         n = layer.fc.out_features
-        nodes[f"affine{k}"] = nir.Affine(weight=f32(layer.fc.weight), bias=f32(layer.fc.bias))
+        bias = layer.fc.bias
+        if ilc and layer is net.out:
+            rec_w, rec_b = layer.dense()
+            bias = bias if rec_b is None else bias + rec_b  # b_c enters the same current at every step
+            if rec_w is not None:
+                nodes[f"rec{k}"] = nir.Linear(weight=f32(rec_w))
+                edges += [(f"lif{k}", f"rec{k}"), (f"rec{k}", f"lif{k}")]
+        nodes[f"affine{k}"] = nir.Affine(weight=f32(layer.fc.weight), bias=f32(bias))
         nodes[f"lif{k}"] = nir.CubaLIF(tau_syn=np.full(n, tau_syn), tau_mem=np.full(n, tau_mem),
                                        r=np.full(n, tau_mem / dt), v_leak=np.zeros(n),
                                        v_threshold=np.full(n, opts["v_th"]), v_reset=np.zeros(n),
                                        w_in=np.full(n, tau_syn / dt))
         edges += [(prev, f"affine{k}"), (f"affine{k}", f"lif{k}")]
         prev = f"lif{k}"
-    nodes["output"] = nir.Output(output_type={"output": np.array([net.snn.layers[-1].fc.out_features])})
+    nodes["output"] = nir.Output(output_type={"output": np.array([layers[-1].fc.out_features])})
     edges.append((prev, "output"))
     host = {"dt": float(dt), "timesteps": net.timesteps, "integration": INTEGRATION,
             "encoding": net.encoder.encoding, "eps": net.encoder.eps,
@@ -73,10 +93,17 @@ def to_nir(net: PopSAN, dt: float = DEFAULT_DT):
                        "when output is tanh, on the host",
             "decoder_weight": f32(net.decoder.weight), "decoder_bias": f32(net.decoder.bias),
             "output": net.output, "act_limit": net.act_limit, "window": opts["window"]}
+    if ilc:
+        host.update({"design": "ilcsan", "connections": net.out.connections, "readout": net.readout,
+                     "recurrent": f"lif{len(layers)} -> rec{len(layers)} -> lif{len(layers)}: the output layer's "
+                                  "spikes of step t reach its current at step t + 1 (W_c, block-diagonal per "
+                                  "action); b_c folded into the affine's bias",
+                     "decoder": "V_t = V_(t-1) + W_d[j] . (spikes of population j at step t) + b_d[j]; a_j = "
+                                f"act_limit * tanh({net.readout} of V_1..V_T), on the host"})
     return nir.NIRGraph(nodes=nodes, edges=edges, metadata={"popsan_lite": host})
 
 
-def export_nir(net: PopSAN, path, dt: float = DEFAULT_DT) -> Path:
+def export_nir(net: PopSAN | ILCSAN, path, dt: float = DEFAULT_DT) -> Path:
     import nir
 
     path = Path(path)
@@ -86,13 +113,23 @@ def export_nir(net: PopSAN, path, dt: float = DEFAULT_DT) -> Path:
     return path
 
 
+def recurrent_nodes(graph) -> dict:
+    """{CubaLIF node name: name of the Linear or Affine node that feeds its own spikes back to it}: the
+    recurrent edges ``lif -> rec -> lif`` (ILC-SAN's intra-layer connections)."""
+    edges = set(map(tuple, graph.edges))
+    return {b: a for a, b in edges if (b, a) in edges and a != b and type(graph.nodes[a]).__name__ in ("Linear", "Affine")}
+
+
 def spiking_layers(graph) -> list:
-    """(Affine, CubaLIF) pairs in the order the graph's edges connect them, from its Input."""
+    """(Affine, CubaLIF) pairs in the order the graph's edges connect them, from its Input (a recurrent
+    edge's node, ``recurrent_nodes``, is not part of the chain)."""
     import nir
 
+    loops = set(recurrent_nodes(graph).values())
     succ = {}
     for a, b in graph.edges:
-        succ.setdefault(a, []).append(b)
+        if a not in loops and b not in loops:
+            succ.setdefault(a, []).append(b)
     start = [name for name, node in graph.nodes.items() if isinstance(node, nir.Input)]
     if len(start) != 1:
         raise ValueError("the NIR graph must have exactly one Input node")
@@ -142,6 +179,13 @@ def from_nir(graph_or_path):
     if any(not np.allclose(c[:3], (d_c, d_v, v_th)) for c in consts):
         raise ValueError("the CubaLIF layers have different decays or thresholds; popsan_lite uses one set")
     weights = [(np.asarray(aff.weight), np.asarray(aff.bias)) for aff, _ in pairs]
+    recurrent = recurrent_nodes(graph)
+    design = str(host.get("design", "popsan")) if host is not None else None
+    if recurrent and design != "ilcsan":
+        raise ValueError("the NIR graph has a recurrent edge; popsan_lite reads one only in an ILC-SAN's output layer "
+                         "as export-nir writes it")
+    if design == "ilcsan":
+        return _ilcsan_from_nir(graph, host, weights, recurrent, (d_c, d_v, v_th))
     if host is None:
         sizes = [weights[0][0].shape[1], *(w.shape[0] for w, _ in weights)]
         net = SpikingMLP(sizes, d_c=d_c, d_v=d_v, v_th=v_th)
@@ -163,4 +207,31 @@ def from_nir(graph_or_path):
         for layer, (w, b) in zip(layers, weights):
             layer.fc.weight.copy_(torch.as_tensor(w))
             layer.fc.bias.copy_(torch.as_tensor(b))
+    return net
+
+
+def _ilcsan_from_nir(graph, host, weights, recurrent, consts) -> ILCSAN:
+    """The ILC-SAN of a graph ``to_nir`` wrote: b_c comes back folded into the output layer's bias."""
+    d_c, d_v, v_th = consts
+    mu, dec_w = np.asarray(host["encoder_mu"]), np.asarray(host["decoder_weight"])
+    (obs_dim, in_pop), (act_dim, out_pop) = mu.shape, dec_w.shape
+    net = ILCSAN(obs_dim, act_dim, hidden=tuple(w.shape[0] for w, _ in weights[:-1]), timesteps=int(host["timesteps"]),
+                 in_pop=in_pop, out_pop=out_pop, act_limit=float(host["act_limit"]), output=str(host["output"]),
+                 connections=str(host["connections"]), readout=str(host["readout"]), d_c=d_c, d_v=d_v, v_th=v_th,
+                 window=float(host["window"]))
+    with torch.no_grad():
+        net.encoder.mu.copy_(torch.as_tensor(mu))
+        net.encoder.sigma.copy_(torch.as_tensor(np.asarray(host["encoder_sigma"])))
+        net.decoder.weight.copy_(torch.as_tensor(dec_w))
+        net.decoder.bias.copy_(torch.as_tensor(np.asarray(host["decoder_bias"])))
+        for layer, (w, b) in zip([*net.snn.layers, net.out], weights):
+            layer.fc.weight.copy_(torch.as_tensor(w))
+            layer.fc.bias.copy_(torch.as_tensor(b))
+        if net.out.conn_bias is not None:
+            net.out.conn_bias.zero_()  # folded into fc.bias by to_nir
+        if net.out.conn_weight is not None:
+            rec = np.asarray(graph.nodes[next(iter(recurrent.values()))].weight)
+            P = out_pop
+            blocks = np.stack([rec[j * P:(j + 1) * P, j * P:(j + 1) * P] for j in range(act_dim)])
+            net.out.conn_weight.copy_(torch.as_tensor(blocks))
     return net

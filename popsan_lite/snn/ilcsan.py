@@ -90,6 +90,12 @@ class IntraLayer(LIFLayer):
             out = out + self.conn_bias
         return out
 
+    def dense(self) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """W_c as one (act_dim P, act_dim P) block-diagonal matrix, row i from column k within each action's
+        block (None without intra-layer weights), and b_c (None without): what the chip and NIR carry."""
+        rec = None if self.conn_weight is None else torch.block_diag(*(self.conn_weight * self.mask))
+        return rec, self.conn_bias
+
     def synaptic_input(self, h_t: torch.Tensor, o_prev: torch.Tensor) -> torch.Tensor:
         """W h_t + b + W_c o_(t-1) + b_c (the previous spikes with their gradient: only the reset detaches them)."""
         return self.fc(h_t) + self.intra(o_prev)
