@@ -20,10 +20,11 @@ from .errors import UsageError
 from .files import write_json
 from .neuromorphic import backends, energy, loihi, nir
 from .rl.artifacts import CHECKPOINT, CONVERSION_OBS, conversion_result, heldout_result, loihi_result
+from .rl.checkpoint_io import load_checkpoint, save_checkpoint
 from .rl.evaluation import evaluation_seeds, held_out_seeds
 from .rl.policy import load_run
 from .rl.provenance import provenance
-from .rl.runs import load_checkpoint, output_file, save_checkpoint
+from .rl.records import output_file
 from .rl.spec import actor_kind, actors_that, algorithm, algorithms_that
 from .snn.ilcsan import ILCSAN
 from .snn.networks import MLPActor

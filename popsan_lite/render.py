@@ -18,7 +18,7 @@ from .files import atomic_write_bytes
 from .neuromorphic import loihi
 from .rl.evaluation import evaluation_seeds
 from .rl.policy import load_run
-from .rl.runs import output_file
+from .rl.records import output_file
 
 
 def is_mujoco(env_id: str) -> bool:

@@ -12,10 +12,12 @@ import torch
 
 from popsan_lite.cli import main
 from popsan_lite.commands import convert_run
+from popsan_lite.rl.checkpoint_io import load_checkpoint
 from popsan_lite.rl.config import TrainConfig, UsageError, make_config
 from popsan_lite.rl.policy import load_run
+from popsan_lite.rl.records import read_metrics, read_progress
 from popsan_lite.rl.replay import ReplayBuffer
-from popsan_lite.rl.runs import RunFolder, load_checkpoint, read_metrics, read_progress
+from popsan_lite.rl.runs import RunFolder
 from popsan_lite.rl.train import train
 from popsan_lite.snn.bptt import spiking_mlp
 from popsan_lite.snn.monitor import spike_statistics
@@ -445,6 +447,8 @@ def test_resume_with_a_preset_names_the_preset(tmp_path, capsys):
 def test_a_full_disk_during_a_checkpoint_is_one_sentence_and_resume_works(tmp_path, capsys, monkeypatch):
     import errno
 
+    import popsan_lite.rl.checkpoint_io as checkpoint_io
+    import popsan_lite.rl.records as records
     import popsan_lite.rl.runs as runs
 
     real, calls = runs.atomic_write_bytes, {"n": 0}
@@ -454,11 +458,12 @@ def test_a_full_disk_during_a_checkpoint_is_one_sentence_and_resume_works(tmp_pa
         if calls["n"] > 6:  # the first evaluation's files are written, then the disk is full
             raise OSError(errno.ENOSPC, "No space left on device")
         real(path, data)
-    monkeypatch.setattr(runs, "atomic_write_bytes", fills_up)
+    for module in (runs, checkpoint_io, records):  # every writer of a run's binary files
+        monkeypatch.setattr(module, "atomic_write_bytes", fills_up)
     err = one_sentence(capsys, 2, ["train", "--out", str(tmp_path / "r"), "--steps", "600", "--eval-every", "300",
                                    "--eval-episodes", "1", "--hidden", "32", "32", "--actor", "mlp", "--quiet"])
     assert "is full (No space left on device)" in err and "rerun with --resume" in err
-    monkeypatch.setattr(runs, "atomic_write_bytes", real)
+    monkeypatch.undo()  # the disk has room again
     assert main(["train", "--resume", "--out", str(tmp_path / "r"), "--quiet"]) == 0
     assert int(read_progress(tmp_path / "r" / "progress.csv")[-1]["step"]) == 600
 

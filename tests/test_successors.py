@@ -15,7 +15,7 @@ from popsan_lite.rl.algorithms import build_agent
 from popsan_lite.rl.config import make_config
 from popsan_lite.rl.envs import EnvSpec
 from popsan_lite.rl.policy import load_run
-from popsan_lite.rl.runs import read_metrics
+from popsan_lite.rl.records import read_metrics
 from popsan_lite.rl.train import train
 from popsan_lite.snn.ilcsan import ILCSAN, IntraLayer, membrane_readout
 from popsan_lite.snn.mdcsan import MDCSAN, THETA_R, THETA_S, THETA_U, THETA_V, dn_step

@@ -87,7 +87,7 @@ def test_the_dry_run_price_matches_the_committed_wall_times_of_the_1m_column():
     """The 1M HalfCheetah column's dry-run price per row is its runs' mean training wall time (to 1%), from
     the run records committed with it (before calibration it priced the column at 14 CPU-hours; it took 23.4)."""
     from popsan_lite.course.paths import RESULTS
-    from popsan_lite.rl.runs import read_progress
+    from popsan_lite.rl.records import read_progress
 
     records = RESULTS / "table1_halfcheetah_1m" / "run_records"
     tasks = sweep.expand(sweep.load_spec("table1_halfcheetah_1m"))

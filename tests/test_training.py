@@ -19,10 +19,12 @@ import torch
 
 from popsan_lite.cli import main
 from popsan_lite.rl.algorithms import build_agent
+from popsan_lite.rl.checkpoint_io import load_checkpoint
 from popsan_lite.rl.config import UsageError, make_config
 from popsan_lite.rl.envs import EnvSpec
 from popsan_lite.rl.policy import load_run
-from popsan_lite.rl.runs import Run, load_checkpoint, read_progress
+from popsan_lite.rl.records import read_progress
+from popsan_lite.rl.runs import Run
 from popsan_lite.rl.train import train
 from popsan_lite.snn.networks import ObsNormalizer
 

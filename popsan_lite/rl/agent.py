@@ -59,6 +59,18 @@ class Agent:
     ``act(obs, deterministic)`` on normalised observations and ``update(batch) -> info``, where
     ``info`` holds the losses and statistics as detached tensors (``metrics.csv``).
 
+    The protocol the training loops rely on, and nothing more:
+
+    * every agent: ``device``, ``parts``, ``act(obs, deterministic=False) -> (action, ...)``,
+      ``update(batch) -> info``, ``state_dict``/``load_state_dict`` (``rl/runs.Run`` checkpoints);
+    * off-policy (``rl/offpolicy.py``): ``update`` takes a replay minibatch; an agent with a
+      ``sample_states`` attribute (TD3 with ``--target proxy``) gets it set to a function drawing
+      ``n`` normalised replay states;
+    * on-policy (``rl/onpolicy.py``): ``sample(obs) -> (action, log_prob, value)``,
+      ``critic(obs) -> value``, ``gae(rew, val, next_val, ended, gamma, lam) -> (advantages, returns)``,
+      and an ``update(batch)`` whose ``info`` also holds ``"updates"``, the number of gradient steps it
+      took (popped by the loop before ``info`` is logged).
+
     Acting on one observation runs through ``acting_path(net)`` (a NumPy copy of a PopSAN,
     ``snn/inference.py``). Every subclass's ``update`` is wrapped so that it ends by refreshing
     those copies: whichever optimiser made the step (fused kernels do not move the parameters'

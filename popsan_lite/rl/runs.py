@@ -1,4 +1,5 @@
-"""Run folders: the files, the lock, checkpoints, progress and metrics, and the evaluation protocol.
+"""Run folders: ``RunFolder`` (its files and its lock) and ``Run`` (a training run's state: the step
+counters, the evaluations, the metrics, the checkpoints it writes, and the resume from them).
 
 A run folder holds
 
@@ -17,172 +18,49 @@ atomic), in an order that keeps them consistent (policies, then the checkpoint, 
 derived from it), so a run killed at any moment resumes with nothing lost or duplicated. While a
 process trains into a folder it holds an exclusive lock on ``.lock`` (``fcntl.flock``): a second
 trainer is refused with the holder's pid. Checkpoints are plain tensors and numbers and load
-with ``torch.load(..., weights_only=True)``: a checkpoint is data, never code.
+with ``torch.load(..., weights_only=True)`` (``rl/checkpoint_io.py``): a checkpoint is data, never
+code. The progress and metrics files, the curve and the guard against writing over a run's own files
+are ``rl/records.py``'s; the file names ``rl/artifacts.py``'s; the generic atomic writers and locks
+``files.py``'s.
 
-Every ``eval_every`` steps the run is evaluated with the protocol of ``rl/evaluation.py`` (paper
-Sec. 3): ``eval_episodes`` episodes of the deterministic policy on a separate environment, each
-reset with its fixed evaluation seed. The file names are ``rl/artifacts.py``'s.
+Every ``eval_every`` steps ``Run`` evaluates with the protocol of ``rl/evaluation.py`` (paper Sec. 3):
+``eval_episodes`` episodes of the deterministic policy on a separate environment, each reset with its
+fixed evaluation seed.
+
+The training loops (``rl/offpolicy.py``, ``rl/onpolicy.py``) use ``Run`` and the agent only through
+the ``Agent`` protocol of ``rl/agent.py``.
 """
 from __future__ import annotations
 
 import contextlib
 import csv
 import dataclasses
-import io
 import json
 import math
 import os
-import pickle
 import time
-import zipfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from ..files import atomic_write_bytes, atomic_write_csv, exclusive_lock, new_file, write_json
+from ..files import atomic_write_bytes, exclusive_lock, write_json
 from .artifacts import (
     BEST_POLICY,
     CHECKPOINT,
     CONFIG,
-    CONVERSION_GLOB,
     CURVE,
-    HELDOUT_GLOB,
     LOCK,
-    LOIHI_GLOB,
     METRICS,
     POLICY,
     POLICY_FILES,
-    POLICY_HASHES,
     PROGRESS,
     file_sha256,
 )
+from .checkpoint_io import load_checkpoint, save_checkpoint
 from .config import TrainConfig, UsageError, describe_run, run_identity
 from .evaluation import deterministic_act, evaluate
-
-PROGRESS_FIELDS = ["step", "mean_return", "std_return", "episodes", "wall_seconds"]
-FORMAT = "popsan_lite/1"
-
-
-# -- files ----------------------------------------------------------------------------------
-def write_progress(path: Path, rows: list[list]) -> None:
-    atomic_write_csv(path, PROGRESS_FIELDS, ([int(step), f"{mean:.4f}", f"{std:.4f}", int(episodes), f"{wall:.2f}"]
-                                             for step, mean, std, episodes, wall in rows))
-
-
-def read_progress(path: Path) -> list[dict]:
-    with open(path) as f:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
-
-
-def read_metrics(path: Path) -> list[dict]:
-    """The rows of a ``metrics.csv`` as dicts of floats (empty cells: NaN)."""
-    with open(path) as f:
-        return [{k: float(v) if v != "" else math.nan for k, v in row.items()} for row in csv.DictReader(f)]
-
-
-def run_file(path) -> str | None:
-    """What ``path`` is to the run folder it lies in (``"its checkpoint"``, ...), or None where it is not
-    one of a run folder's (or run record's) own files."""
-    path = Path(path).resolve()
-    folder = path.parent
-    if not ((folder / CONFIG).exists() or (folder / POLICY_HASHES).exists()):
-        return None
-    named = {CONFIG: "its configuration", PROGRESS: "its evaluations", METRICS: "its metrics", CURVE: "its curve",
-             CHECKPOINT: "its checkpoint", POLICY: "its final policy", BEST_POLICY: "its best policy",
-             LOCK: "its lock", POLICY_HASHES: "its policy hashes"}
-    if path.name in named:
-        return named[path.name]
-    if any(path.match(g) for g in (CONVERSION_GLOB, LOIHI_GLOB, HELDOUT_GLOB)):
-        return "a result derived from its policy"
-    return None
-
-
-def output_file(path, what: str, force: bool = False) -> Path:
-    """``files.new_file``, and never one of a run folder's own files, ``--force`` or not: writing a
-    GIF or a graph over a run's checkpoint or policy would destroy the run."""
-    role = run_file(path)
-    if role is not None:
-        raise UsageError(f"{what} {path} is {role} in the run folder {Path(path).resolve().parent}; writing there "
-                         "would destroy the run: choose another path")
-    return new_file(path, what, force)
-
-
-def save_checkpoint(path: Path, payload: dict) -> None:
-    buf = io.BytesIO()
-    torch.save({"format": FORMAT, **payload}, buf)
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def load_checkpoint(path: Path, map_location="cpu") -> dict:
-    """Load a checkpoint as data only. Refuses anything that is not plain tensors and containers,
-    and says so separately when the file is damaged (with the intact files that remain)."""
-    path = Path(path)
-    if not path.exists():
-        raise UsageError(f"no checkpoint at {path}; is this a run folder written by `popsan_lite train`?")
-    if not looks_like_torch_file(path):  # random bytes are damage, not an attack
-        raise UsageError(damaged_message(path, ValueError("neither a torch.save archive nor a pickle")))
-    try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except pickle.UnpicklingError as exc:
-        if "weights only" in str(exc).lower() or "weights_only" in str(exc).lower():
-            raise UsageError(f"refusing to load {path}: it is not a plain-data popsan_lite checkpoint "
-                             f"(it holds objects that would run code when unpickled)") from None
-        raise UsageError(damaged_message(path, exc)) from None
-    except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise UsageError(damaged_message(path, exc)) from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
-        raise UsageError(f"{path} is not a {FORMAT} checkpoint")
-    return ckpt
-
-
-def looks_like_torch_file(path: Path) -> bool:
-    """A zip archive (``torch.save``) or a pickle stream (protocol 2-5 header: the legacy format)."""
-    if zipfile.is_zipfile(path):
-        return True
-    with open(path, "rb") as f:
-        head = f.read(2)
-    return len(head) == 2 and head[0] == 0x80 and 2 <= head[1] <= 5
-
-
-def damaged_message(path: Path, exc: Exception) -> str:
-    """One sentence: the file is damaged, and which files of the same folder are intact."""
-    reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    others = [name for name in (BEST_POLICY, POLICY, CHECKPOINT)
-              if name != path.name and (path.parent / name).exists() and zipfile.is_zipfile(path.parent / name)]
-    if path.name == CHECKPOINT:
-        hint = (f"training cannot resume from it, but {' and '.join(others)} in the same folder "
-                f"{'look' if len(others) > 1 else 'looks'} intact and still serve{'' if len(others) > 1 else 's'} "
-                "evaluate, loihi, convert and energy") if others else \
-            "no intact policy file is left in the folder; train the run again"
-    elif others:
-        option = {v: k for k, v in POLICY_FILES.items()}.get(others[0])
-        hint = f"use {others[0]} from the same folder instead" + (f" (--policy {option})" if option else "")
-    else:
-        hint = "no intact checkpoint is left in the folder; train the run again"
-    return f"{path} is damaged ({type(exc).__name__}: {reason}); {hint}"
-
-
-def plot_curve(path: Path, rows: list[list], title: str) -> None:
-    """``curve.png``, drawn with matplotlib's object API: no pyplot, so the caller's backend (a
-    notebook's inline figures, say) is left alone."""
-    from matplotlib.figure import Figure
-
-    steps = np.array([r[0] for r in rows])
-    mean = np.array([r[1] for r in rows])
-    std = np.array([r[2] for r in rows])
-    fig = Figure(figsize=(6, 3.5))
-    ax = fig.subplots()
-    ax.plot(steps, mean, marker="o", ms=3)
-    ax.fill_between(steps, mean - 0.5 * std, mean + 0.5 * std, alpha=0.3, label="mean ± std/2 over episodes")
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("evaluation return")
-    ax.set_title(title)
-    ax.legend(loc="lower right")
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    atomic_write_bytes(path, buf.getvalue())
+from .records import plot_curve, write_progress
 
 
 # -- the folder -------------------------------------------------------------------------------

@@ -17,10 +17,12 @@ from ..snn.networks import ObsNormalizer
 from ..version import __version__
 from .algorithms import build_agent
 from .artifacts import BEST_POLICY, CHECKPOINT, POLICY, PROGRESS, TENSORBOARD
+from .checkpoint_io import load_checkpoint
 from .config import TrainConfig, UsageError, resume_config
 from .envs import env_spec, make_env
 from .provenance import git_commit, machine
-from .runs import Run, RunFolder, load_checkpoint, write_progress
+from .records import write_progress
+from .runs import Run, RunFolder
 from .spec import ALGORITHMS, algorithm
 
 

@@ -86,7 +86,7 @@ from ..rl.artifacts import (
     stale_reason,
 )
 from ..rl.config import FIELDS, NOT_A_VARIANT, TrainConfig, UsageError, describe_run, make_config, run_identity
-from ..rl.runs import read_progress
+from ..rl.records import read_progress
 from ..rl.spec import actor_kind
 
 PAPER_TABLE1 = {  # paper Table 1, "Max average rewards over 10 models" (std across models)

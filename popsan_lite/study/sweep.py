@@ -70,7 +70,8 @@ from ..rl.artifacts import (
     stale_reason,
 )
 from ..rl.config import FIELDS, SIZES, TrainConfig, UsageError, make_config
-from ..rl.runs import RunFolder, read_progress
+from ..rl.records import read_progress
+from ..rl.runs import RunFolder
 from ..rl.spec import OFF_POLICY, ON_POLICY, actor_kind, actors_that, algorithm, algorithms_that
 from ..snn.neurons import RESETS
 from .conversion import NEURONS, parse_norm
