@@ -35,7 +35,7 @@ import threading
 import typing
 from pathlib import Path
 
-from .neuromorphic.energy import ENERGY_MODELS
+from .neuromorphic import backends
 from .neuromorphic.loihi import LoihiOptions
 from .neuromorphic.nir import DEFAULT_DT
 from .rl.artifacts import POLICY_FILES
@@ -221,13 +221,11 @@ def _energy(p, argv):
     add_episodes_option(p, 3)
     add_policy_option(p)
     add_encoder_option(p)
-    p.add_argument("--backend", choices=ENERGY_MODELS, default="opcount",
-                   help="opcount: operation counts x published per-operation energies (default); sanafe: also "
-                        "SANA-FE's Loihi model (energy by category and chip time per inference; needs the optional, "
-                        'GPL-3 sanafe package: pip install "popsan_lite[sanafe]")')
+    p.add_argument("--backend", choices=list(backends.CHIP_BACKENDS), default=backends.REFERENCE,
+                   help=backends.options_help())
     p.add_argument("--inferences", type=int, default=None,
-                   help="with --backend sanafe: how many of the episodes' inferences SANA-FE simulates, evenly "
-                        "spaced (default: all; about 40 ms each for HalfCheetah on one core)")
+                   help="with a --backend other than the default: how many of the episodes' inferences it simulates, "
+                        "evenly spaced (default: all; SANA-FE takes about 40 ms each for HalfCheetah on one core)")
     p.add_argument("--json", action="store_true", help="print the full report as JSON instead of the table")
 
     def run(args):

@@ -111,23 +111,25 @@ def keep(path: Path, result: dict, started: float) -> None:
 
 
 def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str = "best",
-                  encoder: str = "deterministic", backend: str = "opcount", inferences: int | None = None) -> dict:
+                  encoder: str = "deterministic", backend: str = backends.REFERENCE, inferences: int | None = None) -> dict:
     """Rows in the layout of the paper's Table 2: its measurements, then this package's modelled energies.
 
-    ``backend="sanafe"`` adds SANA-FE's Loihi model (``neuromorphic/sanafe_chip.py``) on the encoder
+    Another ``backend`` (``neuromorphic/backends.py``; SANA-FE's Loihi model, say) runs on the encoder
     spikes of the same episodes' inferences (``inferences`` of them, evenly spaced; all by default),
     beside the op-count model on exactly those inferences."""
-    if backend not in energy.ENERGY_MODELS:
-        raise UsageError(f"--backend must be one of {', '.join(energy.ENERGY_MODELS)}, got {backend!r}")
-    if inferences is not None and backend == "opcount":
-        raise UsageError("--inferences sets how many inferences SANA-FE simulates; add --backend sanafe, or leave it out")
+    if backend not in backends.CHIP_BACKENDS:
+        raise UsageError(f"--backend must be one of {', '.join(backends.CHIP_BACKENDS)}, got {backend!r}")
+    compared = backend != backends.REFERENCE  # another chip model beside the op-count model
+    if inferences is not None and not compared:
+        raise UsageError("--inferences sets how many inferences the second chip model simulates; add --backend "
+                         f"{' or '.join(n for n in backends.CHIP_BACKENDS if n != backends.REFERENCE)}, or leave it out")
     if inferences is not None and inferences < 1:
         raise UsageError(f"--inferences must be at least 1, got {inferences}")
     pol = load_run(run_dir, policy)
     net, post = deployed_popsan(pol, "energy", encoder)
-    if backend != "opcount" and isinstance(net, ILCSAN):
-        raise UsageError(f"--backend {backend} maps PopSAN's feed-forward layers; {run_dir} is an ILC-SAN run, whose "
-                         "intra-layer synapses only the op-count model simulates: leave --backend out")
+    why = backends.CHIP_BACKENDS[backend].refuses(net)
+    if why is not None:
+        raise UsageError(f"--backend {backend} cannot map {run_dir}: {why}; leave --backend out")
     try:
         backends.require(backend)
     except ImportError as exc:
@@ -138,7 +140,7 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
 
     def chip(s):  # the simulated chip, keeping each inference's encoder spikes for SANA-FE
         x = sim.encode(s[None])
-        if backend != "opcount":
+        if compared:
             recorded.append(x[:, 0])
         return sim.run(s, spikes=x)["actions"]
 
@@ -174,7 +176,7 @@ def energy_report(run_dir, episodes: int = 3, seconds: float = 1.0, policy: str 
         "this_machine_inferences_per_s_1_thread": rates,
         "what_the_model_can_and_cannot_say": energy.LIMITS,
         **({backend: backend_comparison(backend, net, cfg.seed, np.stack(recorded, axis=1), inferences)}
-           if backend != "opcount" else {}),
+           if compared else {}),
     }
 
 
@@ -222,7 +224,7 @@ def backend_comparison(name: str, net, seed: int, spikes: np.ndarray, inferences
     x = spikes[:, pick]
     sim = loihi.LoihiPopSAN(net, seed=seed)  # fresh counters: exactly these inferences
     ref = sim.infer(x)
-    chip = backends.build(name, sim)
+    chip = backends.build(name, backends.Deployment(net, sim))
     start = time.perf_counter()
     got = chip.infer(x)
     wall = time.perf_counter() - start

@@ -1,6 +1,6 @@
-"""The package grows by a module and a registry line: a fifth algorithm and a fifth actor kind, each
-declared in a module of its own and registered by one line, work through the command line (train,
-evaluate, sweep --dry-run, --help) on a temporary copy of the package, with no other file edited."""
+"""The package grows by a module and a registry line: a fifth algorithm, a fifth actor kind and a third chip
+backend, each declared in a module of its own and registered by one line, work through the command line (train,
+evaluate, energy, sweep --dry-run, --help) on a temporary copy of the package, with no other file edited."""
 import json
 import os
 import shutil
@@ -31,6 +31,33 @@ KIND = ActorKind("shallow", "the shallow actor", "a deep actor with one hidden l
 '''
 
 
+TOY_BACKEND = '''"""A toy third chip backend: the float network itself on the encoder spikes, no quantisation."""
+import numpy as np
+import torch
+
+from .chip import ChipRun
+
+
+class FloatReference:
+    def __init__(self, deployment):
+        self.net = deployment.net
+
+    def infer(self, spikes):
+        x = torch.as_tensor(spikes, dtype=torch.float32)
+        with torch.no_grad():
+            trains = self.net.snn(x)
+            a = self.net.decoder(trains[-1].mean(0))
+            a = self.net.act_limit * torch.tanh(a) if self.net.output == "tanh" else a
+        return ChipRun(actions=a.numpy(), layers=[t.numpy() for t in trains],
+                       counts={"float_spikes": float(sum(t.sum() for t in trains)) / x.shape[1]})
+
+
+def lines(result):
+    return [f"PopSAN   float network on the chip's encoder spikes: {result['float_spikes']:.1f} spikes per inference, "
+            f"actions within {result['action_max_difference']:.3g} of the chip's"]
+'''
+
+
 def copy_with_extensions(tmp: Path) -> Path:
     """The package copied, the two modules added, and one line each in the two registries."""
     shutil.copytree(REPO / "popsan_lite", tmp / "popsan_lite", ignore=shutil.ignore_patterns("__pycache__"))
@@ -41,6 +68,11 @@ def copy_with_extensions(tmp: Path) -> Path:
         f.write("from . import ppo1; register(ppo1.SPEC)  # noqa: E402\n")
     with open(rl / "actors.py", "a") as f:
         f.write("from . import shallow; register(shallow.KIND)  # noqa: E402\n")
+    chip = tmp / "popsan_lite" / "neuromorphic"
+    (chip / "float_reference.py").write_text(TOY_BACKEND)
+    with open(chip / "backends.py", "a") as f:
+        f.write('from . import float_reference as _f; CHIP_BACKENDS["float"] = Backend("float", "the float network", '
+                '_f.FloatReference, table_lines=_f.lines)  # noqa: E402\n')
     return tmp
 
 
@@ -63,7 +95,8 @@ def changed_files(root: Path) -> list[str]:
 
 def test_a_fifth_algorithm_and_a_fifth_actor_kind_cost_a_module_and_a_line_each(tmp_path):
     root = copy_with_extensions(tmp_path)
-    assert changed_files(root) == ["popsan_lite/rl/actors.py", "popsan_lite/rl/algorithms.py",
+    assert changed_files(root) == ["popsan_lite/neuromorphic/backends.py", "popsan_lite/neuromorphic/float_reference.py",
+                                   "popsan_lite/rl/actors.py", "popsan_lite/rl/algorithms.py",
                                    "popsan_lite/rl/ppo1.py", "popsan_lite/rl/shallow.py"]
     done = cli(root, "train", "--algo", "ppo1", "--actor", "shallow", "--help")
     assert done.returncode == 0 and "(default for ppo1/shallow: 1)" in " ".join(done.stdout.split())  # --epochs
@@ -87,3 +120,20 @@ def test_a_fifth_algorithm_and_a_fifth_actor_kind_cost_a_module_and_a_line_each(
     done = cli(root, "sweep", str(spec), "--out", str(root / "sw"), "--dry-run")  # priced as an on-policy deep actor
     assert done.returncode == 0 and "toy/hopper-v5/seed0" in done.stdout, done.stderr
     assert not (REPO / "popsan_lite" / "rl" / "ppo1.py").exists()  # the repository itself is untouched
+
+
+def test_a_third_chip_backend_costs_a_module_and_a_line(tmp_path):
+    """Built from the deployment (the float network beside its mapping), run by energy --backend beside the op-count
+    model on the same inferences, its own line in the table; listed in --help from its declaration."""
+    root = copy_with_extensions(tmp_path)
+    run = REPO / "notebooks" / "checkpoints" / "ip_td3_popsan"  # a shipped PopSAN policy
+    done = cli(root, "energy", "--help")
+    assert done.returncode == 0 and "float: the float network" in " ".join(done.stdout.split())
+    done = cli(root, "energy", str(run), "--episodes", "1", "--backend", "float", "--inferences", "20")
+    assert done.returncode == 0, done.stderr
+    line = next(ln for ln in done.stdout.splitlines() if "float network on the chip's encoder spikes" in ln)
+    assert "spikes per inference" in line
+    done = cli(root, "energy", str(run), "--episodes", "1", "--backend", "float", "--inferences", "20", "--json")
+    report = json.loads(done.stdout)["float"]
+    assert report["inferences"] == 20 and len(report["spike_agreement_per_layer"]) == 3
+    assert min(report["spike_agreement_per_layer"]) > 0.5  # the chip's 8-bit weights flip some spikes, not most

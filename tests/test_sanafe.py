@@ -128,7 +128,7 @@ def test_energy_command_with_the_sanafe_backend(tmp_path, capsys):
     assert main(["energy", str(tmp_path / "run"), "--backend", "sanafe", "--inferences", "0"]) == 2
     assert "--inferences must be at least 1, got 0" in capsys.readouterr().err
     assert main(["energy", str(tmp_path / "run"), "--inferences", "5"]) == 2
-    assert "--inferences sets how many inferences SANA-FE simulates; add --backend sanafe" in capsys.readouterr().err
+    assert "--inferences sets how many inferences the second chip model simulates; add --backend sanafe" in capsys.readouterr().err
 
 
 def test_every_backend_answers_the_same_interface():
@@ -137,9 +137,10 @@ def test_every_backend_answers_the_same_interface():
     from popsan_lite.neuromorphic import backends
     from popsan_lite.neuromorphic.chip import ChipRun
 
-    sim = LoihiPopSAN(trained_like(obs_dim=3, act_dim=1, hidden=(16, 16)), seed=0)
+    net = trained_like(obs_dim=3, act_dim=1, hidden=(16, 16))
+    sim = LoihiPopSAN(net, seed=0)
     x = sim.encode(np.random.default_rng(0).normal(size=(4, 3)))
-    runs = {name: backends.build(name, sim).infer(x) for name in backends.CHIP_BACKENDS}
+    runs = {name: backends.build(name, backends.Deployment(net, sim)).infer(x) for name in backends.CHIP_BACKENDS}
     for run in runs.values():
         assert isinstance(run, ChipRun) and run.actions.shape == (4, 1) and len(run.layers) == 3
         assert all(layer.shape[:2] == (sim.T, 4) for layer in run.layers) and run.counts

@@ -24,8 +24,6 @@ from ..snn.ilcsan import BIASED, ILCSAN, LATERAL_WEIGHTS, SELF_WEIGHTS
 from ..snn.mdcsan import MDCSAN
 from .backends import CHIP_BACKENDS
 
-ENERGY_MODELS = tuple(CHIP_BACKENDS)  # `energy --backend`: the op-count model alone, or also another chip model (backends.py)
-
 LOIHI_PJ = {"synaptic_op": 23.6, "neuron_update_active": 81.0, "neuron_update_inactive": 52.0,
             "spike_in_tile": 1.7, "tile_hop": 3.5}
 # fp32 arithmetic: Horowitz 2014 (45 nm); 32-bit memory reads: Han et al. 2015, Table 1 (from Horowitz's 64-bit figures)
@@ -147,16 +145,9 @@ def format_table(report: dict) -> str:
         lines.append(f"{r['method']:8s} {r['device'] + ' (paper, measured)':58s} {r['inferences_per_s']:8d} {r['uJ_per_inference']:10.2f}")
     for r in report["modelled"]:
         lines.append(f"{r['method']:8s} {r['model'] + ' (modelled)':58s} {'':>8s} {r['uJ_per_inference']:10.3f}")
-    if "sanafe" in report:
-        sf = report["sanafe"]
-        lines.append(f"{'PopSAN':8s} {'SANA-FE Loihi (chip time only; modelled)':58s} "
-                     f"{sf['modelled_inferences_per_s']:8.0f} {sf['energy_uJ_per_inference']['total']:10.3f}")
-        lines.append(f"{'PopSAN':8s} {'op counts x Davies et al. 2018, same inferences (modelled)':58s} {'':>8s} "
-                     f"{sf['op_count_model_uJ_same_inferences']['total']:10.3f}")
-        lines.append(f"SANA-FE on {sf['inferences']} of {sf['of_inferences']} inferences: spikes identical to the "
-                     f"integer simulator in {min(sf['spike_agreement_per_layer']):.2%} of (layer, step, neuron) "
-                     f"entries; by category (uJ): " + ", ".join(f"{k} {v:.3f}" for k, v in
-                                                              sf["energy_uJ_per_inference"].items() if k != "total"))
+    for name, backend in CHIP_BACKENDS.items():  # each chip backend's own lines (backends.py)
+        if name in report:
+            lines += backend.table_lines(report[name])
     rates = report["this_machine_inferences_per_s_1_thread"]
     lines.append(f"this CPU, 1 thread: DNN {rates['dnn_torch']}/s; PopSAN {rates['popsan_single_observation_path']}/s "
                  f"({rates['popsan_single_observation_path_kind']} path), {rates['popsan_torch']}/s (torch, batch of one)")

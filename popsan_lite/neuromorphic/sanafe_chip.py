@@ -296,3 +296,15 @@ class SanafeLoihi:
     def windows(self, trains: list) -> list:
         """Each layer's spikes in its own T-step window, (T, B, n_k): what the integer simulator returns."""
         return [np.moveaxis(tr[:, k + 1:k + 1 + self.T], 1, 0) for k, tr in enumerate(trains)]
+
+
+def table_lines(sf: dict) -> list[str]:
+    """SANA-FE's lines in ``energy``'s Table 2 layout (``energy.format_table``), from its comparison."""
+    return [f"{'PopSAN':8s} {'SANA-FE Loihi (chip time only; modelled)':58s} "
+            f"{sf['modelled_inferences_per_s']:8.0f} {sf['energy_uJ_per_inference']['total']:10.3f}",
+            f"{'PopSAN':8s} {'op counts x Davies et al. 2018, same inferences (modelled)':58s} {'':>8s} "
+            f"{sf['op_count_model_uJ_same_inferences']['total']:10.3f}",
+            f"SANA-FE on {sf['inferences']} of {sf['of_inferences']} inferences: spikes identical to the "
+            f"integer simulator in {min(sf['spike_agreement_per_layer']):.2%} of (layer, step, neuron) "
+            "entries; by category (uJ): " + ", ".join(f"{k} {v:.3f}" for k, v in sf["energy_uJ_per_inference"].items()
+                                                     if k != "total")]
