@@ -21,7 +21,7 @@ from .files import write_json
 from .neuromorphic import backends, energy, loihi, nir
 from .rl.artifacts import CHECKPOINT, CONVERSION_OBS, conversion_result, heldout_result, loihi_result
 from .rl.checkpoint_io import load_checkpoint, save_checkpoint
-from .rl.evaluation import evaluation_seeds, held_out_seeds
+from .rl.evaluation import EvalSummary, evaluation_seeds, held_out_seeds
 from .rl.policy import load_run
 from .rl.provenance import provenance
 from .rl.records import output_file
@@ -43,9 +43,7 @@ def evaluate_run(run_dir, episodes: int = 10, seed: int | None = None, policy: s
     seeds = held_out_seeds(pol.cfg.seed, episodes) if held_out else None
     returns = pol.evaluate(episodes, seed, seeds=seeds)
     result = {"run": str(run_dir), "env": pol.cfg.env, "algo": pol.cfg.algo, "actor": pol.cfg.actor,
-              "episodes": episodes, "seeds": "held-out" if held_out else "evaluation",
-              "mean_return": float(returns.mean()), "std_return": float(returns.std()),
-              "returns": [round(float(r), 2) for r in returns], **pol.describe()}
+              **EvalSummary.of(returns, "held-out" if held_out else "evaluation").as_dict(), **pol.describe()}
     if held_out:
         keep(Path(run_dir) / heldout_result(policy), result, started)
     return result
@@ -84,10 +82,9 @@ def loihi_report(run_dir, episodes: int = 10, options: loihi.LoihiOptions | None
     c = sim.counters
     result = {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "episodes": episodes, **pol.describe(),
               "options": vars(sim.opt), "encoder": encoder, "trained_encoding": trained_encoding,
-              "float": {"mean_return": float(float_returns.mean()), "std_return": float(float_returns.std())},
-              "loihi": {"mean_return": float(loihi_returns.mean()), "std_return": float(loihi_returns.std())},
-              "held_out": {"float": {"mean_return": float(held_float.mean()), "std_return": float(held_float.std())},
-                           "loihi": {"mean_return": float(held_loihi.mean()), "std_return": float(held_loihi.std())}},
+              "float": EvalSummary.of(float_returns).stats(), "loihi": EvalSummary.of(loihi_returns).stats(),
+              "held_out": {"float": EvalSummary.of(held_float, "held-out").stats(),
+                           "loihi": EvalSummary.of(held_loihi, "held-out").stats()},
               "timesteps": net.timesteps, "reset": net.snn.options["reset"],
               "layer_scales": [round(layer.scale, 2) for layer in sim.layers],
               "overflows": {"current_wraps": c.current_wraps, "voltage_saturations": c.voltage_saturations},
@@ -302,8 +299,8 @@ def convert_run(run_dir, timesteps: int = 5, reset: str = "hard", episodes: int 
     result = {"run": str(run_dir), "env": cfg.env, "algo": cfg.algo, "timesteps": timesteps, "reset": reset,
               "neuron": neuron, "normalisation": norm,
               "episodes": episodes, **pol.describe(), "activation_maxima": [round(m, 4) for m in maxima],
-              "factor": best, "mean_return": float(search[best].mean()), "std_return": float(search[best].std()),
-              "held_out_mean_return": float(held.mean()), "held_out_std_return": float(held.std()),
+              "factor": best, **EvalSummary.of(search[best]).stats(),
+              **{f"held_out_{k}": v for k, v in EvalSummary.of(held, "held-out").stats().items()},
               "dnn_mean_return": float(dnn.mean()),
               "grid": {str(g): round(float(r.mean()), 2) for g, r in search.items()}}
     keep(Path(run_dir) / conversion_result(timesteps, reset, policy, neuron, norm), result, started)

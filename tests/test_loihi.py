@@ -269,7 +269,7 @@ def test_commands_on_a_trained_run(tmp_path, capsys):
                       eval_every=300, eval_episodes=1, hidden=(32, 32)), tmp_path / "mlp", progress=False)
     capsys.readouterr()
     assert main(["loihi", str(tmp_path / "mlp")]) == 2
-    assert "needs a PopSAN run" in capsys.readouterr().err
+    assert "loihi needs a PopSAN or PopSAN-LIF or ILC-SAN run (train with --actor popsan or lif or ilcsan)" in capsys.readouterr().err
 
 
 def test_loihi_command_deploys_a_probabilistic_run_with_the_deterministic_encoder(tmp_path, capsys):

@@ -603,3 +603,21 @@ def test_every_post_step_runs_on_a_run_record_alone(tmp_path, capsys):
                  ["export-nir", str(records / "popsan"), str(tmp_path / "p.nir")]):
         assert main(argv) == 0, argv
     capsys.readouterr()
+
+
+def test_an_evaluation_summary_is_its_statistics_on_hand_numbers(tmp_path, capsys):
+    """Mean and population std as the paper reports; median; the interquartile mean (scipy's trim_mean at 0.25,
+    rliable's IQM), which one collapsed episode does not move; every command's JSON carries them."""
+    from popsan_lite.rl.evaluation import EvalSummary
+    s = EvalSummary.of([1, 2, 3, 4, 100, 6, 7, 8], "held-out")
+    assert (s.mean, s.median, s.iqm) == (16.375, 5.0, 5.0)  # sorted 1 2 | 3 4 6 7 | 8 100
+    assert s.std == pytest.approx(31.6897, abs=1e-4)  # sqrt(8033.875 / 8)
+    assert s.as_dict() == {"episodes": 8, "seeds": "held-out", "mean_return": 16.375, "std_return": s.std,
+                           "median_return": 5.0, "iqm_return": 5.0, "returns": [1.0, 2.0, 3.0, 4.0, 100.0, 6.0, 7.0, 8.0]}
+    assert EvalSummary.of([3.0, -1.0, 2.0]).iqm == pytest.approx(4 / 3)  # int(0.75) = 0 cut: the mean
+    train(tiny_td3(steps=300), tmp_path / "r", progress=False)
+    assert main(["evaluate", str(tmp_path / "r"), "--episodes", "4"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    r = np.array(out["returns"])
+    assert out["median_return"] == pytest.approx(np.median(r), abs=0.01)
+    assert out["iqm_return"] == pytest.approx(np.sort(r)[1:3].mean(), abs=0.01)

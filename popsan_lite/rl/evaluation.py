@@ -14,11 +14,15 @@ policy, and how a network becomes the deterministic ``act(raw_obs) -> action`` t
   NumPy copy, the simulated Loihi chip, a converted SNN) into that ``act``: raw observation ->
   normalised float32 -> network -> ``post`` (the map from the network's output to the action).
   ``rl.policy.Policy.act_fn(backend)`` is the same for a loaded run folder.
+* **Statistics.** ``EvalSummary``: mean, std, median and interquartile mean of an evaluation's
+  returns, the one form every command's JSON writes them in.
 
 Training (``rl/runs.Run``), ``evaluate``, ``loihi``, ``energy``, ``convert``, ``rollout``, the
 receptive-field recordings and ``report`` all use these functions.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -36,6 +40,47 @@ def evaluation_seeds(run_seed: int, episodes: int) -> list[int]:
 def held_out_seeds(run_seed: int, episodes: int) -> list[int]:
     """Reset seeds that no evaluation during training and no selection step ever used."""
     return evaluation_seeds(run_seed + HELD_OUT, episodes)
+
+
+@dataclass(frozen=True)
+class EvalSummary:
+    """One evaluation's returns and their statistics, written the same way by every command's JSON
+    (``evaluate``, ``loihi``, ``convert``): the mean and (population) std over episodes, as the paper
+    reports, and the median and the interquartile mean (the mean of the middle 50% of the returns,
+    ``scipy.stats.trim_mean(returns, 0.25)``; rliable's IQM), robust to one collapsed episode. A new
+    statistic is one property here and one key in ``stats``."""
+
+    returns: tuple
+    seeds: str = "evaluation"  # which seed stream drove the episodes: "evaluation", "held-out" or "given"
+
+    @classmethod
+    def of(cls, returns, seeds: str = "evaluation") -> EvalSummary:
+        return cls(tuple(float(r) for r in np.asarray(returns, dtype=float).ravel()), seeds)
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.returns))
+
+    @property
+    def std(self) -> float:
+        return float(np.std(self.returns))
+
+    @property
+    def median(self) -> float:
+        return float(np.median(self.returns))
+
+    @property
+    def iqm(self) -> float:
+        x, cut = np.sort(self.returns), int(0.25 * len(self.returns))
+        return float(x[cut:len(x) - cut].mean())
+
+    def stats(self) -> dict:
+        return {"mean_return": self.mean, "std_return": self.std, "median_return": self.median,
+                "iqm_return": self.iqm}
+
+    def as_dict(self) -> dict:
+        return {"episodes": len(self.returns), "seeds": self.seeds, **self.stats(),
+                "returns": [round(r, 2) for r in self.returns]}
 
 
 def evaluate(act, env, episodes: int, run_seed: int, seeds=None) -> np.ndarray:
