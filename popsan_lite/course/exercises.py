@@ -15,8 +15,11 @@ submission would be handed in.
 """
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import itertools
+import sys
+import types
 
 import numpy as np
 import torch
@@ -30,7 +33,6 @@ from ..snn.mdcsan import THETA_R, THETA_S, THETA_U, THETA_V, dn_step
 from ..snn.neurons import D_C, D_V, V_TH, WINDOW, simulate_lif
 from ..snn.ratesan import RateSAN
 from .paths import solutions_file
-from .submission import hidden
 
 
 class ExerciseError(AssertionError):
@@ -963,6 +965,65 @@ CHECKERS = {"01.lif_step": check_lif_step, "01.firing_count": check_firing_count
             "06.bootstrap_values": check_bootstrap_values, "07.choose_and_report": check_choose_and_report,
             # after PopSAN (notebook 13)
             "13.proxy_loss": check_proxy_loss, "13.membrane_readout": check_membrane_readout, "13.dn_step": check_dn_step}
+
+class LibraryTwin(RuntimeError):
+    """The student's function called the library's own answer to its exercise."""
+
+
+def _stand_in(where: str):
+    def library_twin(*args, **kwargs):
+        raise LibraryTwin(f"it calls the library's own {where}, the answer to this exercise; compute it yourself")
+    return library_twin
+
+
+@contextlib.contextmanager
+def hidden(twins, namespace: dict | None = None):
+    """Within the block, every reference to the functions ``twins`` ("module:attribute", e.g.
+    "popsan_lite.rl.td3:target_action") is a stand-in that raises ``LibraryTwin``: an exercise is
+    graded on the student's computation, never on a call of the library's. In a submission's process
+    (``namespace`` None; ``popsan_lite/submission.py`` loads every twin's module first) the references are
+    those of every loaded popsan_lite module and class; in a
+    notebook, where the checker itself uses the library, only those of ``namespace`` (the student's
+    function's globals: the names imported above the exercise) and of the popsan_lite modules it
+    holds. Restored on exit."""
+    originals = []
+    for twin in twins:
+        module, _, attr = twin.partition(":")
+        owner = sys.modules.get(module)  # not loaded: nothing holds a reference to it yet
+        if owner is None:
+            continue
+        for part in attr.split(".")[:-1]:
+            owner = getattr(owner, part)
+        originals.append((twin, getattr(owner, attr.split(".")[-1])))
+    if namespace is not None:  # and the popsan_lite modules it holds (``from popsan_lite.rl import td3``)
+        holders = [namespace, *(vars(v) for v in list(namespace.values()) if isinstance(v, types.ModuleType)
+                                and v.__name__.startswith("popsan_lite"))]
+    else:
+        mods = [m for n, m in list(sys.modules.items())
+                if m is not None and (n == "popsan_lite" or n.startswith("popsan_lite."))]
+        holders = [h for m in mods for h in (vars(m), *(v for v in vars(m).values() if isinstance(v, type)))]
+    swapped = []
+    for twin, fn in originals:
+        stand_in = _stand_in(twin.replace(":", "."))
+        for holder in holders:
+            for key, value in list((vars(holder) if isinstance(holder, type) else holder).items()):
+                if (value.__func__ if isinstance(value, staticmethod) else value) is fn:
+                    swapped.append((holder, key, value))
+                    _set(holder, key, staticmethod(stand_in) if isinstance(value, staticmethod) else stand_in)
+    try:
+        yield
+    finally:
+        for holder, key, value in reversed(swapped):
+            _set(holder, key, value)
+
+
+def _set(holder, key, value) -> None:
+    """Set ``key`` in a module's or a namespace's dict, or on a class (whose dict is read-only)."""
+    if isinstance(holder, type):
+        setattr(holder, key, value)
+    else:
+        holder[key] = value
+
 
 # The library's own answer to each exercise: while a checker runs, a call of it from the student's function
 # raises instead (``submission.hidden``: in a graded submission's process every reference popsan_lite holds;

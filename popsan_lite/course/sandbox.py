@@ -1,6 +1,6 @@
-"""A student's code, contained: the grader's side of ``course/submission.py``.
+"""A student's code, contained: the grader's side of ``popsan_lite/submission.py``.
 
-``Submission`` starts one process for one submitted notebook inside bubblewrap (``bwrap``, the
+``Submission`` starts one process for one submitted notebook (``popsan_lite/submission.py``) inside bubblewrap (``bwrap``, the
 sandbox Flatpak uses): a new user, PID, network, IPC and mount namespace, every capability dropped,
 no network, the system's libraries, Python and this package read-only, a private ``/tmp`` and
 nothing else of the machine: not the submissions folder, not the grades, not the lecturer's home.
@@ -28,6 +28,7 @@ import resource
 import select
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -36,9 +37,38 @@ from pathlib import Path
 
 import torch
 
-from .submission import HEADER, LIMIT, leaves
-
 TOOL = "bwrap"
+
+LIMIT = 64 << 20  # bytes: the largest message either side sends
+HEADER = struct.Struct(">Q")
+
+
+def read_message(stream) -> bytes | None:
+    head = stream.read(HEADER.size)
+    if len(head) < HEADER.size:
+        return None
+    (size,) = HEADER.unpack(head)
+    if size > LIMIT:
+        raise ValueError(f"a message of {size} bytes is over the {LIMIT}-byte limit")
+    body = stream.read(size)
+    return body if len(body) == size else None
+
+
+def write_message(stream, body: bytes) -> None:
+    stream.write(HEADER.pack(len(body)) + body)
+    stream.flush()
+
+
+def leaves(x):
+    if isinstance(x, (list, tuple)):
+        for v in x:
+            yield from leaves(v)
+    elif isinstance(x, dict):
+        for v in x.values():
+            yield from leaves(v)
+    else:
+        yield x
+
 
 
 class Timeout(BaseException):  # not an Exception: a checker's ``except Exception`` must not swallow it
@@ -114,7 +144,7 @@ def _environment() -> dict:
 
 def command(sandbox: bool, limits: Limits) -> list[str]:
     """The command line of one submission's process."""
-    python = [sys.executable, "-m", "popsan_lite.course.submission"]
+    python = [sys.executable, "-m", "popsan_lite.submission"]
     if not sandbox:
         return python
     line = [TOOL, "--unshare-all", "--die-with-parent", "--new-session", "--cap-drop", "ALL",

@@ -1,6 +1,8 @@
 """The process that runs a student's code, and nothing else: started by ``course/sandbox.py`` inside
-bubblewrap, it never sees the lecturer's seed, the checkers or the other submissions, and it decides
-no verdict.
+bubblewrap, it never sees the lecturer's seed, the cases before they are asked or the other
+submissions, and it decides no verdict. It sits above ``course`` and ``study`` in the layers so that it
+can load, statically, every module whose function an exercise reproduces, and hide those functions
+(``course.exercises.hidden``) before the student's code runs.
 
 It reads requests from the grader on its stdin and answers on its stdout, one length-prefixed
 message each: the grader's requests are pickles (the grader is trusted); the answers are written
@@ -19,89 +21,11 @@ checker can test the gradient of the student's function as it would a local one.
 """
 from __future__ import annotations
 
-import contextlib
 import os
 import pickle
-import struct
 import sys
-import types
 
-LIMIT = 64 << 20  # bytes: the largest message either side sends
-HEADER = struct.Struct(">Q")
-
-
-def read_message(stream) -> bytes | None:
-    head = stream.read(HEADER.size)
-    if len(head) < HEADER.size:
-        return None
-    (size,) = HEADER.unpack(head)
-    if size > LIMIT:
-        raise ValueError(f"a message of {size} bytes is over the {LIMIT}-byte limit")
-    body = stream.read(size)
-    return body if len(body) == size else None
-
-
-def write_message(stream, body: bytes) -> None:
-    stream.write(HEADER.pack(len(body)) + body)
-    stream.flush()
-
-
-class LibraryTwin(RuntimeError):
-    """The student's function called the library's own answer to its exercise."""
-
-
-def _stand_in(where: str):
-    def library_twin(*args, **kwargs):
-        raise LibraryTwin(f"it calls the library's own {where}, the answer to this exercise; compute it yourself")
-    return library_twin
-
-
-@contextlib.contextmanager
-def hidden(twins, namespace: dict | None = None):
-    """Within the block, every reference to the functions ``twins`` ("module:attribute", e.g.
-    "popsan_lite.rl.td3:target_action") is a stand-in that raises ``LibraryTwin``: an exercise is
-    graded on the student's computation, never on a call of the library's. In a submission's process
-    (``namespace`` None) the references are those of every loaded popsan_lite module and class; in a
-    notebook, where the checker itself uses the library, only those of ``namespace`` (the student's
-    function's globals: the names imported above the exercise) and of the popsan_lite modules it
-    holds. Restored on exit."""
-    import importlib
-
-    originals = []
-    for twin in twins:
-        module, _, attr = twin.partition(":")
-        owner = importlib.import_module(module)
-        for part in attr.split(".")[:-1]:
-            owner = getattr(owner, part)
-        originals.append((twin, getattr(owner, attr.split(".")[-1])))
-    if namespace is not None:  # and the popsan_lite modules it holds (``from popsan_lite.rl import td3``)
-        holders = [namespace, *(vars(v) for v in list(namespace.values()) if isinstance(v, types.ModuleType)
-                                and v.__name__.startswith("popsan_lite"))]
-    else:
-        mods = [m for n, m in list(sys.modules.items())
-                if m is not None and (n == "popsan_lite" or n.startswith("popsan_lite."))]
-        holders = [h for m in mods for h in (vars(m), *(v for v in vars(m).values() if isinstance(v, type)))]
-    swapped = []
-    for twin, fn in originals:
-        stand_in = _stand_in(twin.replace(":", "."))
-        for holder in holders:
-            for key, value in list((vars(holder) if isinstance(holder, type) else holder).items()):
-                if (value.__func__ if isinstance(value, staticmethod) else value) is fn:
-                    swapped.append((holder, key, value))
-                    _set(holder, key, staticmethod(stand_in) if isinstance(value, staticmethod) else stand_in)
-    try:
-        yield
-    finally:
-        for holder, key, value in reversed(swapped):
-            _set(holder, key, value)
-
-
-def _set(holder, key, value) -> None:
-    """Set ``key`` in a module's or a namespace's dict, or on a class (whose dict is read-only)."""
-    if isinstance(holder, type):
-        setattr(holder, key, value)
-    else:
-        holder[key] = value
+from .course.sandbox import leaves, read_message, write_message
 
 
 def _innermost(exc: BaseException) -> str | None:
@@ -138,6 +62,13 @@ def _encode(x, tensors: list):
 def serve(requests, answers) -> None:
     import torch
 
+    from . import neuromorphic, rl, snn, study  # noqa: F401  (the packages of every exercise's twin)
+    from .course.exercises import hidden
+    from .neuromorphic import loihi  # noqa: F401
+    from .rl import agent, ppo, sac, td3  # noqa: F401
+    from .snn import bptt, coding, ilcsan, mdcsan, neurons, ratesan  # noqa: F401
+    from .study import analysis, conversion  # noqa: F401
+
     namespace: dict = {"__name__": "__submission__"}
     graphs: dict = {}  # handle -> (inputs requiring grad, outputs carrying one) of recent calls
     counter = 0
@@ -153,7 +84,7 @@ def serve(requests, answers) -> None:
         msg = pickle.loads(body)
         op = msg["op"]
         if op == "exec":
-            hiding = hidden(msg.get("twins", []))  # for the life of this process
+            hiding = hidden(msg.get("twins", []))  # for the life of this process (every twin's module is loaded)
             hiding.__enter__()
             errors = {}
             for label, source in msg["cells"]:
@@ -193,17 +124,6 @@ def serve(requests, answers) -> None:
                 answer({"grads": [None if g is None else g.detach().clone() for g in grads]})
             except BaseException as exc:
                 answer({"raised": type(exc).__name__, "message": str(exc)[:300]})
-
-
-def leaves(x):
-    if isinstance(x, (list, tuple)):
-        for v in x:
-            yield from leaves(v)
-    elif isinstance(x, dict):
-        for v in x.values():
-            yield from leaves(v)
-    else:
-        yield x
 
 
 def main() -> None:
