@@ -1,6 +1,7 @@
 """The package grows by a module and a registry line: a fifth algorithm, a fifth actor kind and a third chip
 backend, each declared in a module of its own and registered by one line, work through the command line (train,
-evaluate, energy, sweep --dry-run, --help) on a temporary copy of the package, with no other file edited."""
+evaluate, energy, sweep --dry-run, --help) on a temporary copy of the package, with no other file edited; an
+evaluation statistic is one edit of one file."""
 import json
 import os
 import shutil
@@ -137,3 +138,24 @@ def test_a_third_chip_backend_costs_a_module_and_a_line(tmp_path):
     report = json.loads(done.stdout)["float"]
     assert report["inferences"] == 20 and len(report["spike_agreement_per_layer"]) == 3
     assert min(report["spike_agreement_per_layer"]) > 0.5  # the chip's 8-bit weights flip some spikes, not most
+
+
+def test_an_evaluation_statistic_costs_one_file(tmp_path):
+    """The worst episode's return beside the mean, median and IQM: one property and one key in rl/evaluation.py's
+    EvalSummary, and evaluate's JSON carries it, on a copy of the package."""
+    root = copy_with_extensions(tmp_path)
+    ev = root / "popsan_lite" / "rl" / "evaluation.py"
+    text = ev.read_text()
+    text = text.replace('''    def stats(self) -> dict:
+        return {''', '''    @property
+    def worst(self) -> float:
+        return float(np.min(self.returns))
+
+    def stats(self) -> dict:
+        return {"worst_return": self.worst, ''')
+    ev.write_text(text)
+    assert "popsan_lite/rl/evaluation.py" in changed_files(root)
+    done = cli(root, "evaluate", str(REPO / "notebooks" / "checkpoints" / "ip_td3_popsan"), "--episodes", "3")
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert abs(out["worst_return"] - min(out["returns"])) < 0.01  # the returns are written rounded to 0.01
