@@ -659,7 +659,7 @@ def test_rows_trained_to_the_papers_budget_are_tested_against_its_numbers(tmp_pa
     assert not (tmp_path / "rep" / "against_paper.md").exists()  # never an earlier report's tests beside this table
 
 
-@pytest.mark.parametrize("column", ["table1_halfcheetah_1m", "table1_reduced"])
+@pytest.mark.parametrize("column", ["table1_halfcheetah_1m", "table1_reduced", "successors_pilot"])
 def test_each_committed_table_regenerates_from_its_committed_records(column, tmp_path):
     """The one command each results README gives, `report <column>/run_records --out OUT`, writes its tables, tests
     and records again byte for byte (across_tasks.md needs the stats extra; the curves are pictures, not checked)."""
@@ -670,7 +670,8 @@ def test_each_committed_table_regenerates_from_its_committed_records(column, tmp
     assert command in (committed / "README.md").read_text()
     write_report(committed / "run_records", tmp_path / "out")
     made = [p for p in (tmp_path / "out").rglob("*") if p.is_file() and p.suffix != ".png"]
-    assert {"table1.csv", "table1.md", "seeds.csv", "comparisons.csv", "equivalence.md"} <= {p.name for p in made}
+    chip = {"equivalence.md"} if column.startswith("table1") else set()  # the pilot deploys nothing on the chip
+    assert {"table1.csv", "table1.md", "seeds.csv", "comparisons.csv"} | chip <= {p.name for p in made}
     for path in made:
         rel = path.relative_to(tmp_path / "out")
         assert path.read_bytes() == (committed / rel).read_bytes(), rel
