@@ -319,7 +319,7 @@ def _fully_detached_surrogate(logp, logp_old, adv, clip):
 
 
 def _float_surrogate(logp, logp_old, adv, clip):
-    return torch.tensor(float(_sol("06.clipped_surrogate")(logp, logp_old, adv, clip)))
+    return torch.tensor(float(_sol("06.clipped_surrogate")(logp, logp_old, adv, clip).detach()))
 
 
 def _weight_only_scale(W, b, v_th):

@@ -220,3 +220,11 @@ def test_a_constant_from_a_helper_cell_is_there_when_graded_as_in_the_notebook()
     nb.cells[at].source = "MY_DC, MY_DV = 0.5, 0.75\n"  # THRESHOLD is nowhere: the feedback says where to define it
     why = _marks(nb, timeout=10)["01.lif_step"][1]
     assert "raised NameError: name 'THRESHOLD' is not defined (grading runs the notebook's imports" in why
+
+
+def test_the_set_up_statements_of_a_cell_are_its_imports_definitions_and_constants():
+    from popsan_lite.course.grading import _setup_source
+    cell = ("import torch\n@torch.no_grad()\ndef f(x):\n    return x + K\nK = 2 ** 3\nTAU = -1 / math.log(0.75)\n"
+            "train(f)\nrows = [f(x) for x in range(3)]\nW = make_weights()\nclass A:\n    pass\n")
+    assert _setup_source(cell) == ("import torch\n@torch.no_grad()\ndef f(x):\n    return x + K\nK = 2 ** 3\n"
+                                   "TAU = -1 / math.log(0.75)\nclass A:\n    pass")

@@ -132,7 +132,10 @@ def _setup_source(source: str) -> str:
         tree = ast.parse(source)
     except SyntaxError:
         return ""
-    return "\n".join(ast.get_source_segment(source, n, padded=False) or "" for n in tree.body if _setup(n))
+    def text(node) -> str:  # a definition's decorators are not part of its source segment
+        decorators = [f"@{ast.get_source_segment(source, d)}" for d in getattr(node, "decorator_list", [])]
+        return "\n".join([*decorators, ast.get_source_segment(source, node) or ""])
+    return "\n".join(text(n) for n in tree.body if _setup(n))
 
 
 def _cells(nb) -> tuple[list[tuple[str, str]], dict[str, int]]:

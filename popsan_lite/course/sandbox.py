@@ -1,7 +1,7 @@
 """A student's code, contained: the grader's side of ``popsan_lite/submission.py``.
 
-``Submission`` starts one process for one submitted notebook (``popsan_lite/submission.py``) inside bubblewrap (``bwrap``, the
-sandbox Flatpak uses): a new user, PID, network, IPC and mount namespace, every capability dropped,
+``Submission`` starts one process for one submitted notebook (``popsan_lite/submission.py``) inside
+bubblewrap (``bwrap``, the sandbox Flatpak uses): a new user, PID, network, IPC and mount namespace, every capability dropped,
 no network, the system's libraries, Python and this package read-only, a private ``/tmp`` and
 nothing else of the machine: not the submissions folder, not the grades, not the lecturer's home.
 Its resources are capped (``Limits``: address space, CPU seconds, file size, open files), and when
@@ -14,7 +14,7 @@ The grader keeps the verdict: the checkers of ``course/exercises.py`` run in the
 and receive a ``RemoteFunction``, which calls the student's function in the submission's process
 and returns its value as data; gradients flow back through it (``torch.autograd.Function``), so
 a checker tests the gradient of a student's function exactly as it would test a local one. The
-submission never sees the lecturer's seed, the cases before they are asked, or the checkers.
+submission never sees the lecturer's seed or the cases before they are asked.
 
 Each exercise has its own time limit (``deadline``): a function that loops forever loses its own
 exercise, and a fresh process grades the others.
@@ -38,6 +38,7 @@ from pathlib import Path
 import torch
 
 TOOL = "bwrap"
+PACKAGE = Path(__file__).resolve().parent.parent  # popsan_lite/, bound read-only into the sandbox
 
 LIMIT = 64 << 20  # bytes: the largest message either side sends
 HEADER = struct.Struct(">Q")
@@ -68,7 +69,6 @@ def leaves(x):
             yield from leaves(v)
     else:
         yield x
-
 
 
 class Timeout(BaseException):  # not an Exception: a checker's ``except Exception`` must not swallow it
@@ -118,12 +118,10 @@ def available() -> bool:
 def _read_only_paths() -> list[str]:
     """The system's libraries, Python (its prefix and base prefix, every site-packages) and this
     package: all a submission needs to import torch, numpy and popsan_lite."""
-    import popsan_lite
-
     paths = ["/usr", "/lib", "/lib32", "/lib64", "/bin", "/sbin", "/etc"]
     paths += [sys.prefix, sys.base_prefix, sys.exec_prefix, str(Path(sys.executable).resolve().parent.parent)]
     paths += [p for p in sys.path if p and Path(p).is_dir() and "site-packages" in p]
-    paths.append(str(Path(popsan_lite.__file__).resolve().parent))
+    paths.append(str(PACKAGE))
     seen, out = set(), []
     for p in paths:
         real = str(Path(p).resolve())
@@ -135,11 +133,9 @@ def _read_only_paths() -> list[str]:
 
 
 def _environment() -> dict:
-    import popsan_lite
-
     return {"PATH": "/usr/bin:/bin", "HOME": "/tmp", "TMPDIR": "/tmp", "PYTHONHASHSEED": "0", "POPSAN_SMOKE": "1",
             "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg", "PYTHONDONTWRITEBYTECODE": "1",
-            "PYTHONPATH": str(Path(popsan_lite.__file__).resolve().parent.parent)}
+            "PYTHONPATH": str(PACKAGE.parent)}
 
 
 def command(sandbox: bool, limits: Limits) -> list[str]:
