@@ -176,7 +176,7 @@ def test_proxy_loss_is_eq8_and_one_adam_step_on_it():
     got = agent.fit_proxy(b)
     assert float(got) == pytest.approx(float(want), rel=1e-6)
     # Adam's first step moves every parameter by lr (its bias-corrected step is lr * sign(g) where g != 0)
-    moved = [float((p - q).abs().max()) for p, q in zip(agent.actor_targ.parameters(), before)]
+    moved = [float((p - q).detach().abs().max()) for p, q in zip(agent.actor_targ.parameters(), before)]
     assert max(moved) == pytest.approx(1e-3, rel=1e-3)
 
 
