@@ -997,7 +997,8 @@ def hidden(twins, namespace: dict | None = None):
         originals.append((twin, getattr(owner, attr.split(".")[-1])))
     if namespace is not None:  # and the popsan_lite modules it holds (``from popsan_lite.rl import td3``)
         holders = [namespace, *(vars(v) for v in list(namespace.values()) if isinstance(v, types.ModuleType)
-                                and v.__name__.startswith("popsan_lite"))]
+                                and v.__name__.startswith("popsan_lite")
+                                and not v.__name__.startswith("popsan_lite.course"))]  # never the checkers' own
     else:
         mods = [m for n, m in list(sys.modules.items())
                 if m is not None and (n == "popsan_lite" or n.startswith("popsan_lite."))]
