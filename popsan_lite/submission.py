@@ -28,13 +28,6 @@ import sys
 from .course.sandbox import leaves, read_message, write_message
 
 
-def _innermost(exc: BaseException) -> str | None:
-    tb, name = exc.__traceback__, None
-    while tb is not None:
-        name, tb = tb.tb_frame.f_code.co_name, tb.tb_next
-    return name
-
-
 def _encode(x, tensors: list):
     """What the student's function returned, as data ``torch.load(weights_only=True)`` reads: numpy
     arrays and scalars tagged, tuples tagged, tensors detached (their place kept in ``tensors``)."""
@@ -62,9 +55,8 @@ def _encode(x, tensors: list):
 def serve(requests, answers) -> None:
     import torch
 
-    from . import neuromorphic, rl, snn, study  # noqa: F401  (the packages of every exercise's twin)
-    from .course.exercises import hidden
-    from .neuromorphic import loihi  # noqa: F401
+    from .course.exercises import hidden, innermost_function
+    from .neuromorphic import loihi  # noqa: F401  (every module whose function an exercise reproduces: TWINS)
     from .rl import agent, ppo, sac, td3  # noqa: F401
     from .snn import bptt, coding, ilcsan, mdcsan, neurons, ratesan  # noqa: F401
     from .study import analysis, conversion  # noqa: F401
@@ -101,7 +93,7 @@ def serve(requests, answers) -> None:
                 got = fn(*msg["args"])
             except BaseException as exc:
                 answer({"raised": type(exc).__name__, "message": str(exc)[:300],
-                        "not_implemented": isinstance(exc, NotImplementedError), "raised_in": _innermost(exc)})
+                        "not_implemented": isinstance(exc, NotImplementedError), "raised_in": innermost_function(exc)})
                 continue
             tensors: list = []
             try:

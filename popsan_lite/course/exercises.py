@@ -61,7 +61,7 @@ def _call(fn, *args, what: str, returns: str | None = None):
     try:
         got = fn(*args)
     except NotImplementedError as exc:
-        raised_in = _innermost_function(exc)
+        raised_in = innermost_function(exc)
         if raised_in not in (None, getattr(fn, "__name__", None), "<lambda>"):  # another, unfinished, exercise
             raise ExerciseError(f"{what} calls {raised_in}, which is not done yet: finish {raised_in} first (its own "
                                 "exercise), then check this one again") from None
@@ -74,7 +74,7 @@ def _call(fn, *args, what: str, returns: str | None = None):
     return got
 
 
-def _innermost_function(exc: BaseException) -> str | None:
+def innermost_function(exc: BaseException) -> str | None:
     """The name of the function whose code raised ``exc`` (the last frame of its traceback, or, raised in
     a graded submission's process, the frame that process named)."""
     if hasattr(exc, "raised_in"):

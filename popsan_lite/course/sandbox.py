@@ -341,18 +341,15 @@ class RemoteFunction:
         encoded = reply.get("value")
         found: list = []
         _flat_tensors(encoded, found)
-        carrying = [i for i in reply.get("carrying", []) if isinstance(i, int)]
+        by_index = dict(found)
+        carrying = [i for i in reply.get("carrying", []) if isinstance(i, int) and i in by_index]
         inputs = [a for a in leaves(args) if isinstance(a, torch.Tensor) and a.requires_grad]
         tensors = {}
         if carrying and inputs:
-            by_index = dict(found)
-            outs = [by_index[i] for i in carrying if i in by_index]
-            through = _Through.apply(self.submission, reply.get("handle"), len(inputs), outs, *inputs)
-            tensors = dict(zip([i for i in carrying if i in by_index], through))
+            outs = [by_index[i] for i in carrying]
+            tensors = dict(zip(carrying, _Through.apply(self.submission, reply.get("handle"), len(inputs), outs, *inputs)))
         elif carrying:  # a gradient the checker's inputs cannot receive: keep that it carries one
-            by_index = dict(found)
-            tensors = {i: by_index[i].clone().requires_grad_(True) for i in carrying
-                       if i in by_index and by_index[i].is_floating_point()}
+            tensors = {i: by_index[i].clone().requires_grad_(True) for i in carrying if by_index[i].is_floating_point()}
         return _decode(encoded, tensors)
 
 
