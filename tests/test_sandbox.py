@@ -228,3 +228,20 @@ def test_the_set_up_statements_of_a_cell_are_its_imports_definitions_and_constan
             "train(f)\nrows = [f(x) for x in range(3)]\nW = make_weights()\nclass A:\n    pass\n")
     assert _setup_source(cell) == ("import torch\n@torch.no_grad()\ndef f(x):\n    return x + K\nK = 2 ** 3\n"
                                    "TAU = -1 / math.log(0.75)\nclass A:\n    pass")
+
+
+@needs_bwrap
+def test_a_python_under_the_hosts_tmp_stays_visible_and_the_rest_of_tmp_does_not(tmp_path, monkeypatch):
+    """CI builds its fresh environments under /tmp: the sandbox's private /tmp once covered them (every
+    submission's process ended at once, 'execvp ... No such file or directory'). The read-only binds now go
+    over the private /tmp, so what they name stays visible and nothing else of the host's /tmp does."""
+    bound, beside = tmp_path / "venv", tmp_path / "beside"
+    bound.mkdir()
+    beside.mkdir()
+    (bound / "seen.txt").write_text("bound\n")
+    (beside / "hidden.txt").write_text("not bound")
+    monkeypatch.setattr(sandbox, "_read_only_paths", lambda: [p for p in sandbox._READ_ONLY_SYSTEM if Path(p).exists()] + [str(bound)])
+    probe = [*sandbox.command(True, Limits())[:-3], "/bin/sh", "-c",
+             f"cat {bound / 'seen.txt'}; ls {beside} 2>/dev/null || echo gone"]
+    out = subprocess.run(probe, capture_output=True, text=True, timeout=60)
+    assert (out.returncode, out.stdout.split()) == (0, ["bound", "gone"]), out.stderr

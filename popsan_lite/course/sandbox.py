@@ -115,10 +115,13 @@ def available() -> bool:
     return shutil.which(TOOL) is not None
 
 
+_READ_ONLY_SYSTEM = ("/usr", "/lib", "/lib32", "/lib64", "/bin", "/sbin", "/etc")
+
+
 def _read_only_paths() -> list[str]:
     """The system's libraries, Python (its prefix and base prefix, every site-packages) and this
     package: all a submission needs to import torch, numpy and popsan_lite."""
-    paths = ["/usr", "/lib", "/lib32", "/lib64", "/bin", "/sbin", "/etc"]
+    paths = list(_READ_ONLY_SYSTEM)
     paths += [sys.prefix, sys.base_prefix, sys.exec_prefix, str(Path(sys.executable).resolve().parent.parent)]
     paths += [p for p in sys.path if p and Path(p).is_dir() and "site-packages" in p]
     paths.append(str(PACKAGE))
@@ -126,7 +129,7 @@ def _read_only_paths() -> list[str]:
     for p in paths:
         real = str(Path(p).resolve())
         for q in (p, real):
-            if q not in seen and Path(q).exists():
+            if q not in seen and q not in ("/", "/tmp") and Path(q).exists():  # never the host's /tmp
                 seen.add(q)
                 out.append(q)
     return out
@@ -147,10 +150,12 @@ def command(sandbox: bool, limits: Limits) -> list[str]:
             "--uid", "65534", "--gid", "65534", "--clearenv"]
     for key, value in _environment().items():
         line += ["--setenv", key, value]
+    # the private /tmp first, then the read-only binds over it: a Python or a checkout that lives under
+    # /tmp (CI's fresh environments do) stays visible, and nothing else of the host's /tmp is
+    line += ["--dev", "/dev", "--proc", "/proc", "--size", str(limits.file_bytes * 4), "--tmpfs", "/tmp"]
     for p in _read_only_paths():
         line += ["--ro-bind", p, p]
-    line += ["--dev", "/dev", "--proc", "/proc", "--size", str(limits.file_bytes * 4), "--tmpfs", "/tmp",
-             "--chdir", "/tmp", "--"]
+    line += ["--chdir", "/tmp", "--"]
     return line + python
 
 
