@@ -149,9 +149,18 @@ def test_nbgrader_generates_exactly_the_student_notebooks_and_hides_solutions_an
         assert not [line for line in solution_lines if line in text], path.name
 
 
+HELPER_CELL = "import math\nMY_DC = 1 - 0.5\nMY_DV = float(math.sqrt(0.5625))\nTHRESHOLD = 0.5\nprint(MY_DC)\n"
+HELPER_LIF = """def lif_step(c, v, o_prev, inp):
+    c = MY_DC * c + inp
+    v = MY_DV * v * (1 - o_prev) + c
+    return c, v, (v > THRESHOLD).to(v.dtype)
+"""
+
+
 def test_nbgrader_autograde_scores_blank_zero_partly_right_its_part_and_right_full_marks(tmp_path):
-    """Three submissions of notebook 01 through nbgrader's own autograde and export: 0, 1 and 2 of 2 points;
-    a hard-coded bound in notebook 04 fails its hidden test."""
+    """Four submissions of notebook 01 through nbgrader's own autograde and export: 0, 1 and 2 of 2 points, and
+    a right lif_step that reads constants from a cell of its own 1 (its firing_count left blank), the same as
+    ``grade`` gives each of them; a hard-coded bound in notebook 04 fails its hidden test."""
     pytest.importorskip("nbgrader", reason="nbgrader (the grading extra) is not installed")
     from popsan_lite.course.nbgrader_course import write_course
     write_course(tmp_path, seed=4242, numbers=["01", "04"])
@@ -159,11 +168,18 @@ def test_nbgrader_autograde_scores_blank_zero_partly_right_its_part_and_right_fu
         _nbgrader(tmp_path, "generate_assignment", assignment, "--force")
     release = nbformat.read(tmp_path / "release" / "nb01" / "01_lif_neuron.ipynb", as_version=4)
     handed = {"blank": {}, "partly": {"01.lif_step": solution_source("01.lif_step")},
-              "right": {n: solution_source(n) for n in exercise_cells(release)}}
+              "right": {n: solution_source(n) for n in exercise_cells(release)},
+              "helper": {"01.lif_step": HELPER_LIF}}
     for student, sources in handed.items():
         folder = tmp_path / "submitted" / student / "nb01"
         folder.mkdir(parents=True)
-        nbformat.write(hand_in(release, sources), folder / "01_lif_neuron.ipynb")
+        nb = hand_in(release, sources)
+        if student == "helper":  # constants from a cell of the student's own, above the exercise
+            at = next(i for i, c in enumerate(nb.cells) if "def lif_step" in c.source)
+            nb.cells.insert(at, nbformat.v4.new_code_cell(HELPER_CELL))
+        nbformat.write(nb, folder / "01_lif_neuron.ipynb")
+        (tmp_path / "for_grade" / student).mkdir(parents=True)
+        nbformat.write(nb, tmp_path / "for_grade" / student / "01_lif_neuron.ipynb")
     release4 = nbformat.read(tmp_path / "release" / "nb04" / "04_popsan_td3_ddpg.ipynb", as_version=4)
     folder = tmp_path / "submitted" / "right" / "nb04"
     folder.mkdir(parents=True)
@@ -177,8 +193,41 @@ def test_nbgrader_autograde_scores_blank_zero_partly_right_its_part_and_right_fu
     assert scores[("nb01", "blank")] == (0.0, 2.0)
     assert scores[("nb01", "partly")] == (1.0, 2.0)
     assert scores[("nb01", "right")] == (2.0, 2.0)
+    assert scores[("nb01", "helper")] == (1.0, 2.0)
+    # the two routes agree on every one of these submissions, the helper cell's constants included
+    graded = grade_folder(tmp_path / "for_grade", seed=4242, sandbox=SANDBOX)["students"]
+    assert {s: float(sum(p for p, _ in marks.values())) for s, marks in graded.items()} == {
+        s: scores[("nb01", s)][0] for s in handed}
     # td3_target right; target_action with the bounds fixed at +-1, and polyak_average's bug left in: 1 of 3
     assert scores[("nb04", "right")] == (1.0, 3.0)
+
+
+def test_nbgrader_refuses_a_notebook_without_its_metadata_instead_of_scoring_it_zero(tmp_path):
+    """A student who hands in the site's or `popsan_lite notebooks`' copy (no nbgrader metadata) got a silent 0
+    from autograde; now autograde ends with status 1 and a sentence naming the student and the notebook, and a
+    classmate's release copy is graded as before."""
+    pytest.importorskip("nbgrader", reason="nbgrader (the grading extra) is not installed")
+    import os
+
+    from popsan_lite.course.nbgrader_course import write_course
+    write_course(tmp_path, seed=4242, numbers=["01"])
+    _nbgrader(tmp_path, "generate_assignment", "nb01", "--force")
+    release = nbformat.read(tmp_path / "release" / "nb01" / GRADED[0], as_version=4)
+    plain = nbformat.read(NOTEBOOKS / GRADED[0], as_version=4)
+    right = {n: solution_source(n) for n in exercise_cells(release)}
+    for student, nb in (("fromrelease", release), ("fromsite", plain)):
+        (tmp_path / "submitted" / student / "nb01").mkdir(parents=True)
+        nbformat.write(hand_in(nb, right), tmp_path / "submitted" / student / "nb01" / GRADED[0])
+    done = subprocess.run([sys.executable, "-m", "nbgrader", "autograde", "nb01", "--create"], cwd=tmp_path,
+                          capture_output=True, text=True, env={**os.environ, "POPSAN_SMOKE": "1"}, timeout=600)
+    log = done.stdout + done.stderr
+    assert done.returncode == 1
+    assert (f"fromsite's {GRADED[0]} has none of nbgrader's cell metadata (it was copied from the site or from "
+            "`popsan_lite notebooks`, not from nbgrader's release)") in log
+    assert "fromrelease's" not in log
+    _nbgrader(tmp_path, "export")
+    scores = {r["student_id"]: float(r["score"]) for r in csv.DictReader(open(tmp_path / "grades.csv"))}
+    assert scores["fromrelease"] == 2.0
 
 
 def test_the_nbgrader_command_says_what_is_wrong_in_one_sentence(tmp_path):

@@ -33,6 +33,8 @@ import json
 from pathlib import Path
 
 import nbformat
+from nbconvert.preprocessors import Preprocessor
+from traitlets import Bool
 
 from ..files import atomic_write_bytes, writable_dir
 from ..rl.config import UsageError, check_seed
@@ -48,6 +50,9 @@ c = get_config()  # noqa: F821 (nbgrader provides it)
 # generated student notebook is the starter as committed in popsan_lite's notebooks/.
 c.ClearSolutions.code_stub = {"python": ""}
 c.Execute.timeout = 600  # seconds per cell; grade with POPSAN_SMOKE=1 in the environment
+# A notebook copied from the site or `popsan_lite notebooks` has none of nbgrader's cell metadata, and
+# nbgrader would give it a silent zero: this refuses it first, with a sentence saying what to do.
+c.Autograde.sanitize_preprocessors.prepend(["popsan_lite.course.nbgrader_course.RequireReleaseCells"])
 '''
 
 
@@ -58,6 +63,30 @@ def hidden_check(name: str, fn, seed: int) -> None:
         CHECKERS[name](fn, seed)
     except ExerciseError as err:
         raise AssertionError(f"{name}: {err}") from None
+
+
+class RequireReleaseCells(Preprocessor):
+    """nbgrader's first step at autograde (``nbgrader_config.py`` puts it there): a submitted notebook
+    that has none of nbgrader's cell metadata was not made from nbgrader's release (it was copied from the
+    site or from ``popsan_lite notebooks``), and nbgrader would score it 0 without a word; it is refused
+    with a sentence instead, and nbgrader lists it among the submissions it could not grade."""
+
+    enabled = Bool(True)  # nbconvert's preprocessors are off unless enabled
+
+    def preprocess(self, nb, resources):
+        if not any("nbgrader" in cell.get("metadata", {}) for cell in nb.cells):
+            where = resources.get("nbgrader", {})
+            who = f"{where.get('student', 'a student')}'s {where.get('notebook', 'notebook')}.ipynb"
+            raise NbgraderCellsMissing(
+                f"{who} has none of nbgrader's cell metadata (it was copied from the site or from `popsan_lite "
+                "notebooks`, not from nbgrader's release), so nbgrader cannot find its exercises; ask for it "
+                "again from the release, or grade the submissions with `python -m popsan_lite grade`, which "
+                "needs no metadata")
+        return nb, resources
+
+
+class NbgraderCellsMissing(ValueError):
+    """A submission without nbgrader's cell metadata (see ``RequireReleaseCells``)."""
 
 
 def grade_id(name: str, part: str) -> str:
