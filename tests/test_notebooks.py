@@ -143,3 +143,26 @@ def test_papermill_sets_the_smoke_mode(tmp_path, monkeypatch):
     nb = nbformat.read(out, as_version=4)
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
     assert "mode: smoke {'SWEEP_POINTS': 60, 'LONG_T': 77}" in text
+
+
+GOAL_PROMPTS = [p for p in NOTEBOOKS if 4 <= int(p.name[:2]) <= 12]
+
+
+@pytest.mark.parametrize("path", GOAL_PROMPTS, ids=lambda p: p.name[:2])
+def test_an_exercise_of_each_of_notebooks_04_to_12_states_its_goal_and_hides_its_hints(path):
+    """At least one exercise per notebook (04-12) asks for a goal the student derives from the section above or
+    the paper: its prompt, before its hints, has no equation (no display maths, no '=' in inline maths), and its
+    hints are in collapsible blocks (<details>, which Jupyter and the site both fold)."""
+    nb = nbformat.read(path, as_version=4)
+    found = []
+    for cell in nb.cells:
+        if cell.cell_type != "markdown" or not re.match(r"### Exercise", cell.source):
+            continue
+        prompt, _, hints = cell.source.partition("<details>")
+        maths = re.findall(r"\$([^$]+)\$", prompt)
+        if hints and "$$" not in prompt and not any("=" in m for m in maths):
+            blocks = re.findall(r"<details>\n<summary>([^<]+)</summary>\n\n(.+?)\n\n</details>", "<details>" + hints,
+                                re.S)
+            assert len(blocks) == ("<details>" + hints).count("<details>") >= 2, cell.source[:80]
+            found.append(cell.source.splitlines()[0])
+    assert found, f"{path.name}: no exercise states its goal with hints in collapsible blocks"

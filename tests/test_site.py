@@ -146,6 +146,10 @@ def test_every_page_in_a_real_browser(site, browser):
               typeset: document.querySelectorAll('.MathJax, .MathJax_Display, .MathJax_CHTML').length,
               raw_tex: [...document.querySelectorAll('.MathJax_Error, .MathJax_Preview')].filter(e => e.textContent.trim()).length,
               links: [...document.querySelectorAll('a[href]')].map(a => a.href),
+              // hints: collapsed blocks inside an exercise's box, their titles visible, their text not
+              hints: [...document.querySelectorAll('details')].map(d => [
+                d.closest('.admonition') !== null, d.open, d.querySelector('summary').offsetHeight > 0,
+                [...d.children].filter(e => e.tagName !== 'SUMMARY').every(e => e.offsetHeight === 0)]),
               // what scrolls sideways in a laptop-width window: the page, or a code block, output, table or figure
               page_width: [document.documentElement.scrollWidth, document.documentElement.clientWidth],
               sideways: [...document.querySelectorAll('pre, div.cell_output, div.highlight, table, img, div.math')]
@@ -166,6 +170,12 @@ def test_every_page_in_a_real_browser(site, browser):
             checked_math += 1
             if not state["typeset"] or state["raw_tex"]:
                 problems.append(f"{page}: maths not typeset ({state['math']} formulas, {state['typeset']} rendered)")
+        if re.search(r"notebooks/(0[4-9]|1[0-2])_", page) and not state["hints"]:
+            problems.append(f"{page}: no exercise carries hints")
+        for boxed, opened, title_shown, text_hidden in state["hints"]:
+            if not boxed or opened or not title_shown or not text_hidden:
+                problems.append(f"{page}: a hint that is not a closed block in its exercise's box "
+                                f"(boxed {boxed}, open {opened}, title shown {title_shown}, text hidden {text_hidden})")
         for href in state["links"]:
             target = urlparse(href)
             if target.netloc != urlparse(base).netloc or target.scheme not in ("http", "https"):
