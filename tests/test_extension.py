@@ -2,6 +2,7 @@
 backend, each declared in a module of its own and registered by one line, work through the command line (train,
 evaluate, energy, sweep --dry-run, --help) on a temporary copy of the package, with no other file edited; an
 evaluation statistic is one edit of one file."""
+import csv
 import json
 import os
 import shutil
@@ -142,7 +143,7 @@ def test_a_third_chip_backend_costs_a_module_and_a_line(tmp_path):
 
 def test_an_evaluation_statistic_costs_one_file(tmp_path):
     """The worst episode's return beside the mean, median and IQM: one property and one key in rl/evaluation.py's
-    EvalSummary, and evaluate's JSON carries it, on a copy of the package."""
+    EvalSummary, and evaluate's JSON and a run's progress.csv carry it, on a copy of the package."""
     root = copy_with_extensions(tmp_path)
     ev = root / "popsan_lite" / "rl" / "evaluation.py"
     text = ev.read_text()
@@ -159,3 +160,11 @@ def test_an_evaluation_statistic_costs_one_file(tmp_path):
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     assert abs(out["worst_return"] - min(out["returns"])) < 0.01  # the returns are written rounded to 0.01
+    done = cli(root, "train", "--algo", "td3", "--actor", "mlp", "--env", "Pendulum-v1", "--steps", "300",
+               "--start-steps", "100", "--update-after", "100", "--eval-every", "300", "--eval-episodes", "2",
+               "--hidden", "16", "16", "--quiet", "--out", str(root / "run"))
+    assert done.returncode == 0, done.stderr
+    with open(root / "run" / "progress.csv") as f:  # and progress.csv has its column, read by name
+        (row,) = csv.DictReader(f)
+    assert float(row["worst_return"]) <= float(row["median_return"]) <= float(row["mean_return"]) + float(
+        row["std_return"]) + 1e-3

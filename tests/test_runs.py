@@ -203,6 +203,39 @@ def test_resume_refuses_a_flag_that_would_change_the_run(tmp_path, capsys):
     assert [int(r["step"]) for r in read_progress(tmp_path / "r" / "progress.csv")] == [300, 600]
 
 
+def test_progress_rows_are_named_carry_every_statistic_and_an_older_checkpoint_resumes(tmp_path, capsys):
+    """progress.csv's columns are named, PROGRESS_FIELDS first and then every further statistic of EvalSummary
+    (median and IQM); a checkpoint written before the rows were named (each row a list in PROGRESS_FIELDS' order)
+    resumes, its rows' new statistics left empty."""
+    import math
+
+    from popsan_lite.rl.checkpoint_io import load_checkpoint, save_checkpoint
+    from popsan_lite.rl.evaluation import EvalSummary
+    from popsan_lite.rl.records import PROGRESS_FIELDS
+    base = ["train", "--algo", "td3", "--actor", "mlp", "--steps", "300", "--start-steps", "100", "--update-after", "100",
+            "--eval-every", "300", "--eval-episodes", "3", "--hidden", "16", "16", "--quiet", "--out", str(tmp_path / "r")]
+    assert main(base) == 0
+    capsys.readouterr()
+    header = (tmp_path / "r" / "progress.csv").read_text().splitlines()[0].split(",")
+    assert header == PROGRESS_FIELDS + [k for k in EvalSummary.of([1.0]).stats() if k not in PROGRESS_FIELDS]
+    assert header[5:] == ["median_return", "iqm_return"]
+    (row,) = read_progress(tmp_path / "r" / "progress.csv")
+    assert row["episodes"] == 3 and row["std_return"] >= 0
+    # with 3 episodes the IQM trims none (int(0.25 * 3) = 0): it is the mean; the median lies within mean +- 1.5 std
+    assert abs(row["iqm_return"] - row["mean_return"]) < 1e-3 and abs(row["median_return"] - row["mean_return"]) <= 1.5 * (
+        row["std_return"] + 1e-4)
+    ckpt_path = tmp_path / "r" / "checkpoint.pt"
+    ckpt = load_checkpoint(ckpt_path)
+    old = ckpt["progress"][0]
+    ckpt["progress"] = [[old[k] for k in PROGRESS_FIELDS]]  # as a checkpoint of an earlier release held it
+    save_checkpoint(ckpt_path, ckpt)
+    assert main(["train", "--out", str(tmp_path / "r"), "--resume", "--steps", "600", "--quiet"]) == 0
+    first, second = read_progress(tmp_path / "r" / "progress.csv")
+    assert (first["step"], second["step"]) == (300, 600)
+    assert math.isnan(first["median_return"]) and not math.isnan(second["median_return"])
+    assert abs(first["mean_return"] - row["mean_return"]) < 1e-4
+
+
 # -- best and final policies ----------------------------------------------------------------------
 def test_best_policy_is_the_actor_of_the_best_evaluation(tmp_path, monkeypatch):
     from popsan_lite.rl import runs

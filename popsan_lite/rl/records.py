@@ -1,6 +1,7 @@
 """A run folder's records and which files are its own.
 
-``progress.csv`` (one row per evaluation: ``PROGRESS_FIELDS``), ``metrics.csv`` (the training
+``progress.csv`` (one named row per evaluation: ``progress_row``, columns ``PROGRESS_FIELDS`` then the
+further statistics of ``rl/evaluation.EvalSummary``), ``metrics.csv`` (the training
 metrics, ``rl/runs.Run.log_metrics``) and ``curve.png`` are written and read here; ``run_file``
 says whether a path is one of a run folder's (or run record's) own files, and ``output_file``
 refuses to write over one, ``--force`` or not.
@@ -30,18 +31,38 @@ from .artifacts import (
     PROGRESS,
 )
 from .config import UsageError
+from .evaluation import EvalSummary
 
-PROGRESS_FIELDS = ["step", "mean_return", "std_return", "episodes", "wall_seconds"]
+PROGRESS_FIELDS = ["step", "mean_return", "std_return", "episodes", "wall_seconds"]  # first, in this order
+# a checkpoint written before progress rows were named held each row as a list in PROGRESS_FIELDS' order
+_FORMATS = {"step": "{:d}", "episodes": "{:d}", "wall_seconds": "{:.2f}"}  # every other column: "{:.4f}"
 
 
-def write_progress(path: Path, rows: list[list]) -> None:
-    atomic_write_csv(path, PROGRESS_FIELDS, ([int(step), f"{mean:.4f}", f"{std:.4f}", int(episodes), f"{wall:.2f}"]
-                                             for step, mean, std, episodes, wall in rows))
+def progress_row(step: int, summary: EvalSummary, wall_seconds: float) -> dict:
+    """One evaluation as a named progress row: its step, every statistic of ``EvalSummary.stats``
+    (a new statistic there is a new column here), the episode count and the wall time so far."""
+    return {"step": int(step), **summary.stats(), "episodes": len(summary.returns), "wall_seconds": float(wall_seconds)}
+
+
+def named_rows(rows) -> list[dict]:
+    """Progress rows as dicts, whichever way a checkpoint stored them (older ones: lists)."""
+    return [dict(r) if isinstance(r, dict) else dict(zip(PROGRESS_FIELDS, r)) for r in rows]
+
+
+def write_progress(path: Path, rows: list[dict]) -> None:
+    """``progress.csv``: ``PROGRESS_FIELDS`` first, then every further statistic the rows hold (a row
+    of an older run that lacks one leaves its cell empty)."""
+    rows = named_rows(rows)
+    fields = PROGRESS_FIELDS + [k for k in dict.fromkeys(k for r in rows for k in r) if k not in PROGRESS_FIELDS]
+    fmt = {k: _FORMATS.get(k, "{:.4f}") for k in fields}
+    atomic_write_csv(path, fields, ([fmt[k].format(int(r[k]) if fmt[k] == "{:d}" else float(r[k])) if k in r else ""
+                                     for k in fields] for r in rows))
 
 
 def read_progress(path: Path) -> list[dict]:
+    """The rows of a ``progress.csv`` as dicts of floats, by column name (empty cells: NaN)."""
     with open(path) as f:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+        return [{k: float(v) if v != "" else math.nan for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def read_metrics(path: Path) -> list[dict]:
@@ -77,14 +98,15 @@ def output_file(path, what: str, force: bool = False) -> Path:
     return new_file(path, what, force)
 
 
-def plot_curve(path: Path, rows: list[list], title: str) -> None:
+def plot_curve(path: Path, rows: list[dict], title: str) -> None:
     """``curve.png``, drawn with matplotlib's object API: no pyplot, so the caller's backend (a
     notebook's inline figures, say) is left alone."""
     from matplotlib.figure import Figure
 
-    steps = np.array([r[0] for r in rows])
-    mean = np.array([r[1] for r in rows])
-    std = np.array([r[2] for r in rows])
+    rows = named_rows(rows)
+    steps = np.array([r["step"] for r in rows])
+    mean = np.array([r["mean_return"] for r in rows])
+    std = np.array([r["std_return"] for r in rows])
     fig = Figure(figsize=(6, 3.5))
     ax = fig.subplots()
     ax.plot(steps, mean, marker="o", ms=3)

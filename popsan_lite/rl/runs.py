@@ -4,7 +4,8 @@ counters, the evaluations, the metrics, the checkpoints it writes, and the resum
 A run folder holds
 
 * ``config.json``: every hyperparameter (``rl/config.py``), the package version, commit and command;
-* ``progress.csv``: one row per evaluation (step, mean and std return, episodes, wall seconds);
+* ``progress.csv``: one named row per evaluation (step, mean, std, median and IQM of the returns, episodes,
+  wall seconds: ``rl/records.progress_row``);
 * ``metrics.csv``: every ``metrics_every`` gradient updates, the losses, Q values, entropy or KL,
   throughput and, for spiking actors, the dead / saturated / gradient-blocked neuron fractions;
 * ``checkpoint.pt``: everything needed to resume (networks, optimisers, normaliser, replay
@@ -59,8 +60,8 @@ from .artifacts import (
 )
 from .checkpoint_io import load_checkpoint, save_checkpoint
 from .config import TrainConfig, UsageError, describe_run, run_identity
-from .evaluation import deterministic_act, evaluate
-from .records import plot_curve, write_progress
+from .evaluation import EvalSummary, deterministic_act, evaluate
+from .records import named_rows, plot_curve, progress_row, write_progress
 
 
 # -- the folder -------------------------------------------------------------------------------
@@ -178,11 +179,11 @@ class Run:
                  ckpt: dict | None = None, tensorboard=None):
         self.folder, self.cfg, self.spec, self.agent = folder, cfg, spec, agent
         self.normalizer, self.eval_env, self.ckpt, self.tb = normalizer, eval_env, ckpt, tensorboard
-        self.rows: list[list] = []
+        self.rows: list[dict] = []  # progress rows, named (rl/records.progress_row)
         self.step, self.updates, self.wall_before = 0, 0, 0.0
         self.metric_sums: dict = {}
         if ckpt is not None:
-            self.rows = [list(r) for r in ckpt["progress"]]
+            self.rows = named_rows(ckpt["progress"])
             self.step, self.wall_before = int(ckpt["step"]), float(ckpt["wall_seconds"])
             self.updates = int(ckpt.get("updates", 0))
             self.metric_sums = {k: [float(s), int(n)] for k, (s, n) in ckpt.get("metric_sums", {}).items()}
@@ -202,7 +203,7 @@ class Run:
             self.bar.update(n)
 
     def eval_due(self) -> bool:
-        last = int(self.rows[-1][0]) if self.rows else 0
+        last = int(self.rows[-1]["step"]) if self.rows else 0
         return self.step // self.cfg.eval_every > last // self.cfg.eval_every or self.step >= self.cfg.steps
 
     # -- metrics ----------------------------------------------------------------------------
@@ -236,35 +237,37 @@ class Run:
         """Evaluate (the protocol above), then write policies, checkpoint, progress and curve."""
         cfg, folder = self.cfg, self.folder
         returns = evaluate(deterministic_act(self.agent, self.normalizer), self.eval_env, cfg.eval_episodes, cfg.seed)
-        row = [self.step, float(returns.mean()), float(returns.std()), len(returns), self.wall()]
-        best_before = max((r[1] for r in self.rows), default=-math.inf)
+        summary = EvalSummary.of(returns)
+        row = progress_row(self.step, summary, self.wall())
+        best_before = max((r["mean_return"] for r in self.rows), default=-math.inf)
         self.rows.append(row)
         common = {"config": cfg.to_dict(), "spec": dataclasses.asdict(self.spec), "step": self.step,
-                  "mean_return": row[1], "normalizer": self.normalizer.state_dict()}
+                  "mean_return": row["mean_return"], "normalizer": self.normalizer.state_dict()}
         policy = {**common, "agent": self.agent.policy_state()}
         save_checkpoint(folder / POLICY, policy)
-        if row[1] > best_before:  # the actor at the best evaluation so far (written before the checkpoint)
+        if row["mean_return"] > best_before:  # the actor at the best evaluation so far (written before the checkpoint)
             save_checkpoint(folder / BEST_POLICY, policy)
         rng = {"torch": torch.get_rng_state()}
         if torch.cuda.is_available():
             rng["cuda"] = torch.cuda.get_rng_state_all()
         save_checkpoint(folder / CHECKPOINT, {
-            **common, "wall_seconds": row[4], "agent": self.agent.state_dict(), "rng": rng, "progress": self.rows,
+            **common, "wall_seconds": row["wall_seconds"], "agent": self.agent.state_dict(), "rng": rng, "progress": self.rows,
             "updates": self.updates, "metric_sums": {k: torch.tensor([float(s), n], dtype=torch.float64)
                                                      for k, (s, n) in self.metric_sums.items()}, **extra})
         write_progress(folder / PROGRESS, self.rows)
         plot_curve(folder / CURVE, self.rows, f"{cfg.algo.upper()}-{cfg.actor} on {cfg.env} (seed {cfg.seed})")
         if self.tb is not None:
-            self.tb.add_scalar("eval/mean_return", row[1], self.step)
+            for k, v in summary.stats().items():
+                self.tb.add_scalar(f"eval/{k}", v, self.step)
             self.tb.flush()
         if self.bar is not None:
-            self.bar.set_postfix(eval_return=f"{row[1]:.1f}")
+            self.bar.set_postfix(eval_return=f"{row['mean_return']:.1f}")
 
     def summary(self) -> dict:
-        means = [r[1] for r in self.rows]
+        means = [r["mean_return"] for r in self.rows]
         best = int(np.argmax(means)) if means else None
         return {"run": str(self.folder.path), "algo": self.cfg.algo, "actor": self.cfg.actor, "env": self.cfg.env,
                 "seed": self.cfg.seed, "steps": self.step, "final_return": means[-1] if means else math.nan,
                 "best_return": means[best] if means else math.nan,
-                "best_step": int(self.rows[best][0]) if means else None, "wall_seconds": round(self.wall(), 1),
+                "best_step": int(self.rows[best]["step"]) if means else None, "wall_seconds": round(self.wall(), 1),
                 "steps_per_second": round(self.step / max(self.wall(), 1e-9), 1)}

@@ -109,8 +109,9 @@ def run_case(name: str, out: Path, mutation: str | None = None) -> dict:
     opts = {k: v for k, v in case["options"].items() if used.uses(k)}
     opts.update(hidden=tuple(opts["hidden"]), metrics_every=10)
     train(make_config(case["algo"], case["actor"], case["env"], **opts), out, progress=False)
-    with open(out / "progress.csv") as f:
-        rows = [row[:4] for row in csv.reader(f)]
+    with open(out / "progress.csv") as f:  # the recorded columns, by name, as strings (the header first)
+        named = ("step", "mean_return", "std_return", "episodes")
+        rows = [list(named)] + [[row[k] for k in named] for row in csv.DictReader(f)]
     import popsan_lite
     return {"progress": rows, "weights": weights_digest(out / "policy.pt"), "package": popsan_lite.__file__}
 
