@@ -1,7 +1,9 @@
 """The package grows by a module and a registry line: a fifth algorithm, a fifth actor kind and a third chip
 backend, each declared in a module of its own and registered by one line, work through the command line (train,
 evaluate, energy, sweep --dry-run, --help) on a temporary copy of the package, with no other file edited; an
-evaluation statistic is one edit of one file."""
+evaluation statistic is one edit of one file; a notebook with one exercise is the notebook, its solution, its
+checker's module and one line in the checkers' registry, and its entry in the course manifest (grade, nbgrader,
+notebooks)."""
 import csv
 import json
 import os
@@ -78,8 +80,8 @@ def copy_with_extensions(tmp: Path) -> Path:
     return tmp
 
 
-def cli(root: Path, *args: str) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": "1"}
+def cli(root: Path, *args: str, **env: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": "1", **env}
     return subprocess.run([sys.executable, "-m", "popsan_lite", *args], capture_output=True, text=True, env=env,
                           cwd=root, timeout=600)
 
@@ -168,3 +170,83 @@ def test_an_evaluation_statistic_costs_one_file(tmp_path):
         (row,) = csv.DictReader(f)
     assert float(row["worst_return"]) <= float(row["median_return"]) <= float(row["mean_return"]) + float(
         row["std_return"]) + 1e-3
+
+
+TOY_CHECK = '''"""The toy notebook's checker: double(x) on hand cases and on cases of the lecturer's seed."""
+import random
+
+from .exercises import ExerciseError
+
+
+def check_double(fn, seed):
+    rng = random.Random(seed)
+    for x in [0, 1, -3] + [rng.randint(-100, 100) for _ in range(5)]:
+        got = fn(x)
+        if got != 2 * x:
+            raise ExerciseError(f"double({x}) returned {got!r}; expected {2 * x}")
+'''
+TOY_ENTRY = '''
+[[notebook]]
+number = "14"
+file = "14_toy.ipynb"
+title = "A toy notebook"
+week = 7
+taught = "homework"
+exercises = ["14.double"]
+think = 1
+'''
+
+
+def toy_notebook():
+    import nbformat
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    exercise = nbformat.v4.new_code_cell("def double(x):\n    raise NotImplementedError(\"Student exercise: double it\")\n")
+    exercise.metadata["tags"] = ["exercise"]
+    nb.cells = [nbformat.v4.new_markdown_cell("# 14 · A toy notebook\n\nOne exercise."), exercise,
+                nbformat.v4.new_code_cell('from popsan_lite.course.exercises import exercise\n\nexercise("14.double", double)'),
+                nbformat.v4.new_markdown_cell("## Exercises: Think!\n\n1. Why double?")]
+    return nb
+
+
+def test_a_notebook_with_one_exercise_costs_its_files_a_registry_line_and_a_manifest_entry(tmp_path):
+    """A fourteenth notebook: the notebook, its solution, its checker's module and one line registering it, and its
+    entry in course.toml; then grade scores it (a blank 0, the solution 1), nbgrader writes its source and
+    `notebooks` copies it, on a copy of the package and of the course, with no other file edited."""
+    import nbformat
+
+    from popsan_lite.course import manifest
+    from popsan_lite.course.grading import hand_in
+    from popsan_lite.course.sandbox import usable
+    root = tmp_path / "pkg"
+    shutil.copytree(REPO / "popsan_lite", root / "popsan_lite", ignore=shutil.ignore_patterns("__pycache__"))
+    course = tmp_path / "course"
+    shutil.copytree(REPO / "notebooks", course, ignore=shutil.ignore_patterns(
+        "_build", "checkpoints", "results", "figures", "site", "instructor", "reference"))
+    (root / "popsan_lite" / "course" / "toy_checks.py").write_text(TOY_CHECK)
+    with open(root / "popsan_lite" / "course" / "exercises.py", "a") as f:
+        f.write('from .toy_checks import check_double; CHECKERS["14.double"] = check_double  # noqa: E402\n')
+    nbformat.write(toy_notebook(), course / "14_toy.ipynb")
+    (course / "solutions" / "nb14.py").write_text('"""Solutions, notebook 14."""\n\n\ndef double(x):\n    return 2 * x\n')
+    with open(course / "course.toml", "a") as f:
+        f.write(TOY_ENTRY)
+    assert changed_files(root) == ["popsan_lite/course/exercises.py", "popsan_lite/course/toy_checks.py"]
+    assert manifest.load(course)[-1].exercises == ("14.double",)
+    env = {"POPSAN_LITE_NOTEBOOKS": str(course)}
+    submitted = tmp_path / "submitted"
+    for student, source in (("blank", None), ("right", "def double(x):\n    return x + x\n")):
+        (submitted / student).mkdir(parents=True)
+        nb = toy_notebook() if source is None else hand_in(toy_notebook(), {"14.double": source})
+        nbformat.write(nb, submitted / student / "14_toy.ipynb")
+    done = cli(root, "grade", str(submitted), "--seed", "5", *([] if usable() else ["--no-sandbox"]), **env)
+    assert done.returncode == 0, done.stderr
+    with open(submitted / "grades.csv") as f:
+        rows = {r["student"]: (r["total"], r["out_of"]) for r in csv.DictReader(f)}
+    assert rows == {"blank": ("0", "1"), "right": ("1", "1")}
+    done = cli(root, "nbgrader", str(tmp_path / "nbg"), "--seed", "5", "--notebooks", "14", **env)
+    assert done.returncode == 0, done.stderr
+    source = (tmp_path / "nbg" / "source" / "nb14" / "14_toy.ipynb").read_text()
+    assert "hidden_check(" in source and "return 2 * x" in source
+    done = cli(root, "notebooks", str(tmp_path / "copy"), **env)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "copy" / "14_toy.ipynb").exists()

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from popsan_lite.course import manifest
+
 ROOT = Path(__file__).resolve().parent.parent
 PACK = ROOT / "notebooks" / "instructor"
 
@@ -52,12 +54,12 @@ def same_up_to_the_last_digit(committed: str, fresh: str) -> list[str]:
 
 def test_the_think_key_is_what_the_library_computes_and_answers_every_question():
     """think_key.md regenerates (up to the last printed digit), and it holds every notebook's Think!
-    questions, verbatim and in order, each with one answer: four per notebook."""
+    questions, verbatim and in order, each with one answer: as many per notebook as the course manifest says."""
     module = load("think_key")
     fresh = module.key()
     assert same_up_to_the_last_digit((PACK / "think_key.md").read_text(), fresh) == []
     asked = {nb.name[:2]: module.questions(nb) for nb in sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))}
-    assert len(asked) >= 13 and all(len(q) == 4 for q in asked.values())
+    assert {n: len(q) for n, q in asked.items()} == {nb.number: nb.think for nb in manifest.load(ROOT / "notebooks")}
     for qs in asked.values():
         for q in qs:
             assert f"*{q}*" in fresh, q[:60]
@@ -88,11 +90,11 @@ def test_every_lab_fits_and_every_notebook_is_taught_once_in_order():
     for w in plan["weeks"]:
         assert w["total"] <= plan["lab_minutes"], f"week {w['week']}'s lab takes {w['total']} minutes"
     taught = [(w["week"], n) for w in plan["weeks"] for n in w["lab"] + w["homework_notebooks"]]
-    numbers = sorted(p.name[:2] for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+    numbers = [nb.number for nb in manifest.load(ROOT / "notebooks")]
     assert sorted(n for _, n in taught) == numbers  # each notebook once, as a lab or as homework
     assert [n for _, n in sorted(taught)] == numbers  # in reading order: no week uses a later week's notebook
     measured = json.loads((PACK / "lab_times.json").read_text())["seconds_to_run"]
-    assert sorted(measured) == sorted(p.name for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+    assert sorted(measured) == [nb.file for nb in manifest.load(ROOT / "notebooks")]
 
 
 def test_the_course_guide_states_the_plan():

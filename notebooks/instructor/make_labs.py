@@ -1,5 +1,6 @@
-"""Writes labs.md, the timing plan of every lab, from lab_plan.toml (what each lab holds), each
-notebook's stated reading time (the header's "Reading time" or "minutes to read") and its run time
+"""Writes labs.md, the timing plan of every lab, from the course manifest (../course.toml: which
+notebooks each week teaches, in the lab or as homework, and their exercises), lab_plan.toml (what
+else each lab holds, the reading set before it, the homework), each notebook's stated reading time (the header's "Reading time" or "minutes to read") and its run time
 at the teaching budget as measured (lab_times.json): ``python notebooks/instructor/make_labs.py``.
 tests/test_instructor.py regenerates it and compares, and checks that every lab fits."""
 from __future__ import annotations
@@ -28,14 +29,22 @@ def reading_minutes(num: str) -> int:
     return int(found.group(1))
 
 
+def course() -> list[dict]:
+    """The course manifest's entries (``notebooks/course.toml``): which week teaches each notebook, and how."""
+    return tomllib.loads((NOTEBOOKS / "course.toml").read_text())["notebook"]
+
+
 def exercises(num: str) -> int:
-    cells = json.loads(notebook(num).read_text())["cells"]
-    return sum("exercise" in c.get("metadata", {}).get("tags", []) for c in cells)
+    return next(len(nb["exercises"]) for nb in course() if nb["number"] == num)
 
 
 def plan() -> dict:
     """Each week's lab as rows of (what, minutes), its total, and its homework."""
     spec = tomllib.loads((HERE / "lab_plan.toml").read_text())
+    for w in spec["week"]:  # the week's notebooks, from the manifest
+        w["lab"] = [nb["number"] for nb in course() if nb["week"] == w["week"] and nb["taught"] == "lab"]
+        w["homework_notebooks"] = [nb["number"] for nb in course() if nb["week"] == w["week"]
+                                   and nb["taught"] == "homework"]
     timing = json.loads((HERE / "lab_times.json").read_text())
     measured = timing["seconds_to_run"]
     weeks = []
