@@ -96,10 +96,10 @@ def test_policy_delay_counts_critic_updates(algo, delay, actor_steps):
          "next_obs": torch.randn(16, 2), "done": torch.zeros(16)}
     seen = []
     for _ in range(4):
-        actor, critic, target = snapshot(agent.actor_), snapshot(agent.qs), snapshot(agent.actor_targ)
+        actor, critic, target = snapshot(agent.actor), snapshot(agent.qs), snapshot(agent.actor_targ)
         info = agent.update(b)
         assert changed(critic, agent.qs)  # the critics step at every update
-        seen.append(changed(actor, agent.actor_))
+        seen.append(changed(actor, agent.actor))
         assert changed(target, agent.actor_targ) == seen[-1]  # targets move with the actor only
         assert ("actor_loss" in info) == seen[-1]
     assert seen == actor_steps and agent.n_updates == 4
@@ -120,7 +120,7 @@ def test_the_actor_step_leaves_the_critic_untouched():
     for p, q in zip(agent.qs.parameters(), critic_only.qs.parameters()):
         assert torch.equal(p, q)  # the actor step moved no critic weight
         assert torch.equal(p.grad, q.grad)  # and left no actor-loss gradient in the critics (they were frozen)
-    assert changed(snapshot(critic_only.actor_), agent.actor_)
+    assert changed(snapshot(critic_only.actor), agent.actor)
     assert all(p.requires_grad for p in agent.qs.parameters())  # and the critics train again next time
 
 
@@ -136,7 +136,7 @@ def test_one_polyak_step_by_hand():
 
 def test_sac_soft_target_by_hand():
     agent = SAC(make_config("sac", "mlp", hidden=(1, 1)), SPEC)
-    zero_actor(agent.actor_)  # mu = 0, log_std = 0 for every state
+    zero_actor(agent.actor)  # mu = 0, log_std = 0 for every state
     linear_critic(agent.qs_targ[0], 2.0, 1.0)  # Q_targ,1 = 2 s + a
     linear_critic(agent.qs_targ[1], 1.0, 3.0)  # Q_targ,2 = s + 3 a
     b = batch(rew=[0.0, 0.0], done=[0.0, 0.0])
@@ -146,7 +146,7 @@ def test_sac_soft_target_by_hand():
     # row 2: a' = tanh 1, min(4.7615942, 4.2847825) = 4.2847825;  y = 0.99 (4.2847825 + 0.2 * 0.5513769) = 4.3511073
     y = agent.compute_target(b, noise)
     assert y.tolist() == pytest.approx([1.1719498, 4.3511073], abs=1e-5)
-    _, logp = agent.actor_(b["next_obs"], noise=noise)
+    _, logp = agent.actor(b["next_obs"], noise=noise)
     assert logp.tolist() == pytest.approx([-HALF_LOG_2PI, -0.5513769], abs=1e-6)
 
 
@@ -154,7 +154,7 @@ def test_sac_actor_loss_by_hand_keeps_its_entropy_term():
     """L_pi = mean_B (alpha log pi(a~|s) - min_i Q_i(s, a~)) on hand numbers: an actor loss without its
     entropy term (alpha log pi) is off by 0.2 * 0.7351577 here, which only the golden run caught before."""
     agent = SAC(make_config("sac", "mlp", hidden=(1, 1)), SPEC)
-    zero_actor(agent.actor_)
+    zero_actor(agent.actor)
     linear_critic(agent.qs[0], 2.0, 1.0)  # Q_1 = 2 s + a
     linear_critic(agent.qs[1], 1.0, 3.0)  # Q_2 = s + 3 a
     b = batch(rew=[0.0, 0.0], done=[0.0, 0.0])
@@ -168,12 +168,12 @@ def test_sac_actor_loss_by_hand_keeps_its_entropy_term():
     assert abs(want - sum(-qi for qi in q) / 2) > 0.07  # the entropy term is large enough to be seen
     assert info["entropy"].item() == pytest.approx(-sum(logp) / 2, abs=1e-6)
     loss.backward()  # the gradient reaches the actor through the reparameterised action and log pi
-    assert all(p.grad is not None for p in agent.actor_.parameters())
+    assert all(p.grad is not None for p in agent.actor.parameters())
 
 
 def test_ppo_clipped_surrogate_and_value_loss_by_hand():
     agent = PPO(make_config("ppo", "mlp", hidden=(1, 1), batch_size=2), SPEC)
-    zero_actor(agent.actor_)  # mean = limit * tanh(0) = 0
+    zero_actor(agent.actor)  # mean = limit * tanh(0) = 0
     zero_actor(agent.critic)
     with torch.no_grad():
         agent.log_std.zero_()

@@ -171,7 +171,7 @@ def test_proxy_loss_is_eq8_and_one_adam_step_on_it():
     assert isinstance(agent.actor_targ, ProxyTarget) and agent.cfg.proxy_hidden == (512, 512)
     b = batch()
     with torch.no_grad():
-        want = ((agent.actor_targ(b["obs"]) - agent.actor_(b["obs"])) ** 2).mean()
+        want = ((agent.actor_targ(b["obs"]) - agent.actor(b["obs"])) ** 2).mean()
     before = [p.clone() for p in agent.actor_targ.parameters()]
     got = agent.fit_proxy(b)
     assert float(got) == pytest.approx(float(want), rel=1e-6)

@@ -55,7 +55,8 @@ def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor
 
 
 class Agent:
-    """Base class. Subclasses fill ``self.parts`` (name -> module or optimiser) and implement
+    """Base class. Subclasses set ``self.actor`` (the policy network, also ``parts["actor"]``), fill
+    ``self.parts`` (name -> module or optimiser) and implement
     ``act(obs, deterministic)`` on normalised observations and ``update(batch) -> info``, where
     ``info`` holds the losses and statistics as detached tensors (``metrics.csv``).
 
@@ -76,6 +77,7 @@ class Agent:
     those copies: whichever optimiser made the step (fused kernels do not move the parameters'
     version counters), the next action uses the new weights."""
 
+    actor: nn.Module  # the policy network (its checkpoint part "actor"), set by every subclass
     parts: dict
 
     def __init_subclass__(cls, **kwargs):
@@ -115,10 +117,6 @@ class Agent:
     def policy_state(self) -> dict:
         """What ``policy.pt`` keeps: the actor alone."""
         return {"actor": self.actor.state_dict()}
-
-    @property
-    def actor(self) -> nn.Module:
-        return self.parts["actor"]
 
     def spiking_net(self) -> nn.Module | None:
         """The spiking network inside the actor (PopSAN or RateSAN), or None for a deep actor."""

@@ -68,13 +68,13 @@ class PPO(Agent):
     def __init__(self, cfg, spec):
         super().__init__(cfg, spec)
         dev = self.device
-        self.actor_ = make_actor(cfg, spec).to(dev)
+        self.actor = make_actor(cfg, spec).to(dev)
         self.log_std = torch.nn.Parameter(torch.full((spec.act_dim,), cfg.log_std_init, device=dev))
         self.critic = VCritic(spec.obs_dim, cfg.hidden).to(dev)
-        self.actor_opt = adam([*self.actor_.parameters(), self.log_std], cfg.actor_lr)
+        self.actor_opt = adam([*self.actor.parameters(), self.log_std], cfg.actor_lr)
         self.critic_opt = adam(self.critic.parameters(), cfg.critic_lr)
-        self.fast_actor = self.acting_path(self.actor_)
-        self.parts = {"actor": self.actor_, "critic": self.critic,
+        self.fast_actor = self.acting_path(self.actor)
+        self.parts = {"actor": self.actor, "critic": self.critic,
                       "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
 
     def state_dict(self, optimisers: bool = True) -> dict:
@@ -95,13 +95,13 @@ class PPO(Agent):
     def act(self, obs, deterministic: bool = False):
         if deterministic:
             return self.fast_actor(obs)
-        mean = self.actor_(obs)
+        mean = self.actor(obs)
         return mean + self.log_std.exp() * torch.randn_like(mean)
 
     @torch.no_grad()
     def sample(self, s):
         """Line 3, one step of the rollout: (action, its log-probability, V(s))."""
-        mean = self.actor_(s)
+        mean = self.actor(s)
         a = mean + self.log_std.exp() * torch.randn_like(mean)
         return a, self.log_prob(mean, a), self.critic(s)
 
@@ -110,7 +110,7 @@ class PPO(Agent):
         entropy H of the state-independent Gaussian. Returns (L_clip, H, info)."""
         adv = mb["adv"]
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        logp = self.log_prob(self.actor_(mb["obs"]), mb["act"])
+        logp = self.log_prob(self.actor(mb["obs"]), mb["act"])
         loss = clipped_surrogate(logp, mb["logp"], adv, self.cfg.clip_ratio)
         entropy = (self.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
         with torch.no_grad():  # the diagnostics need no graph

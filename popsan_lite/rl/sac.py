@@ -127,27 +127,27 @@ class SAC(Agent):
     def __init__(self, cfg, spec):
         super().__init__(cfg, spec)
         dev = self.device
-        self.actor_ = SquashedGaussianActor(cfg, spec).to(dev)
+        self.actor = SquashedGaussianActor(cfg, spec).to(dev)
         n_q = 2 if cfg.twin_critics else 1
         self.qs = nn.ModuleList(QCritic(spec.obs_dim, spec.act_dim, cfg.hidden) for _ in range(n_q)).to(dev)
         self.qs_targ = copy.deepcopy(self.qs).requires_grad_(False)
-        self.actor_opt = adam(self.actor_.param_groups(cfg))
+        self.actor_opt = adam(self.actor.param_groups(cfg))
         self.critic_opt = adam(self.qs.parameters(), cfg.critic_lr)
-        self.fast_mean = self.acting_path(self.actor_.mean_net) if self.actor_.separate_log_std else None
-        self.parts = {"actor": self.actor_, "critics": self.qs, "critics_targ": self.qs_targ,
+        self.fast_mean = self.acting_path(self.actor.mean_net) if self.actor.separate_log_std else None
+        self.parts = {"actor": self.actor, "critics": self.qs, "critics_targ": self.qs_targ,
                       "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
 
     @torch.no_grad()
     def act(self, obs, deterministic: bool = False):
         if deterministic and self.fast_mean is not None:  # limit * tanh(mean), single obs via NumPy
             return self.spec.act_limit * torch.tanh(self.fast_mean(obs))
-        return self.actor_(obs, deterministic=deterministic, with_logprob=False)[0]
+        return self.actor(obs, deterministic=deterministic, with_logprob=False)[0]
 
     @torch.no_grad()
     def compute_target(self, batch: dict, noise=None) -> torch.Tensor:
         """Line 12: y = r + gamma (1 - d) (min_i Q_targ,i(s', a') - alpha log pi(a'|s'))."""
         cfg, s2 = self.cfg, batch["next_obs"]
-        a2, logp2 = self.actor_(s2, noise=noise)
+        a2, logp2 = self.actor(s2, noise=noise)
         q_targ = [q(s2, a2) for q in self.qs_targ]  # two critics, or one (twin_critics off: its min is itself)
         return soft_q_target(batch["rew"], batch["done"], q_targ[0], q_targ[-1], logp2, cfg.alpha, cfg.gamma)
 
@@ -161,7 +161,7 @@ class SAC(Agent):
     def compute_loss_pi(self, batch: dict, noise=None):
         """Line 14: L_pi = mean_B (alpha log pi(a~|s) - min_i Q_i(s, a~)). Returns (loss, info)."""
         s = batch["obs"]
-        a_pi, logp = self.actor_(s, noise=noise)
+        a_pi, logp = self.actor(s, noise=noise)
         q_pi = torch.stack([q(s, a_pi) for q in self.qs]).min(0).values
         loss = (self.cfg.alpha * logp - q_pi).mean()
         return loss, {"actor_loss": loss.detach(), "entropy": -logp.detach().mean()}
@@ -183,7 +183,7 @@ class SAC(Agent):
         return {**info, **info_pi}
 
     def spiking_net(self):
-        return self.actor_.mean_net if actor_kind(self.cfg.actor).spiking else None
+        return self.actor.mean_net if actor_kind(self.cfg.actor).spiking else None
 
 
 SPEC = AlgorithmSpec(

@@ -70,24 +70,24 @@ class TD3(Agent):
     def __init__(self, cfg, spec):
         super().__init__(cfg, spec)
         dev = self.device
-        self.actor_ = make_actor(cfg, spec).to(dev)
+        self.actor = make_actor(cfg, spec).to(dev)
         self.proxy = cfg.target == "proxy"
         if self.proxy:  # Proxy Target: a ReLU network fitted to the actor, never averaged
             self.actor_targ = ProxyTarget(spec.obs_dim, spec.act_dim, cfg.proxy_hidden, spec.act_limit).to(dev)
             self.proxy_opt = adam(self.actor_targ.parameters(), cfg.proxy_lr)
         else:
-            self.actor_targ = copy.deepcopy(self.actor_).requires_grad_(False)
+            self.actor_targ = copy.deepcopy(self.actor).requires_grad_(False)
         # the states of the proxy's fresh minibatches: set by the off-policy loop (rl/offpolicy.py); without
         # it (an update called by hand) the proxy steps reuse the update's own minibatch
         self.sample_states = None
         n_q = 2 if cfg.twin_critics else 1  # DDPG: one critic
         self.qs = torch.nn.ModuleList(QCritic(spec.obs_dim, spec.act_dim, cfg.hidden) for _ in range(n_q)).to(dev)
         self.qs_targ = copy.deepcopy(self.qs).requires_grad_(False)
-        self.actor_opt = adam(self.actor_.parameters(), cfg.actor_lr)
+        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr)
         self.critic_opt = adam(self.qs.parameters(), cfg.critic_lr)
         self.n_updates = 0
-        self.fast_actor = self.acting_path(self.actor_)
-        self.parts = {"actor": self.actor_, "actor_targ": self.actor_targ, "critics": self.qs,
+        self.fast_actor = self.acting_path(self.actor)
+        self.parts = {"actor": self.actor, "actor_targ": self.actor_targ, "critics": self.qs,
                       "critics_targ": self.qs_targ, "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
         if self.proxy:
             self.parts["proxy_opt"] = self.proxy_opt
@@ -123,7 +123,7 @@ class TD3(Agent):
     def compute_loss_pi(self, batch: dict) -> torch.Tensor:
         """Line 16: L_pi = - mean_B Q_1(s, mu(s))."""
         s = batch["obs"]
-        return -self.qs[0](s, self.actor_(s)).mean()
+        return -self.qs[0](s, self.actor(s)).mean()
 
     def fit_proxy(self, batch: dict) -> torch.Tensor:
         """Proxy Target's lines 7-10: K Adam steps on L_proxy (Eq. 8), each on fresh states. Returns the mean loss."""
@@ -131,7 +131,7 @@ class TD3(Agent):
         for _ in range(self.cfg.proxy_iters):
             s = batch["obs"] if self.sample_states is None else self.sample_states(self.cfg.proxy_batch)
             with torch.no_grad():
-                a = self.actor_(s)
+                a = self.actor(s)
             loss = F.mse_loss(self.actor_targ(s), a)
             self.proxy_opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -158,7 +158,7 @@ class TD3(Agent):
             self.actor_opt.step()
             self.qs.requires_grad_(True)
             if not self.proxy:  # the proxy is fitted, never averaged
-                polyak_update(self.actor_targ, self.actor_, self.cfg.polyak)
+                polyak_update(self.actor_targ, self.actor, self.cfg.polyak)
             polyak_update(self.qs_targ, self.qs, self.cfg.polyak)
             info["actor_loss"] = loss_pi.detach()
         return info
