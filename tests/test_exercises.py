@@ -178,6 +178,15 @@ def test_an_exercise_that_calls_an_unfinished_one_names_that_one():
     (ex.check_welch_t, lambda a, b: (np.mean(a) - np.mean(b)) / np.sqrt(np.var(a) / len(a) + np.var(b) / len(b)), "ddof = 1"),
     # a function that returns one value where a tuple is due gets the sentence, not an unpacking traceback
     (ex.check_lif_step, lambda c, v, o, i: c, r"must return the tuple \(c, v, o\), got Tensor"),
+    # spikes as booleans or in float32, or one neuron's values for a population: "correct" meant a crash later
+    (ex.check_lif_step, lambda c, v, o, i: (0.5 * c + i, 0.75 * v * (1 - o) + 0.5 * c + i, 0.75 * v * (1 - o) + 0.5 * c + i > 0.5),
+     r"returned o as a torch.bool tensor .* the spikes as 0.0 and 1.0"),
+    (ex.check_lif_step, lambda c, v, o, i: (0.5 * c + i, 0.75 * v * (1 - o) + 0.5 * c + i,
+                                            (0.75 * v * (1 - o) + 0.5 * c + i > 0.5).float()),
+     r"given torch.float64 tensors of shape \(\d+,\), it returned o as a torch.float32 tensor"),
+    (ex.check_lif_step, lambda c, v, o, i: (0.5 * c + i, (0.75 * v * (1 - o) + 0.5 * c + i)[:1],
+                                            (0.75 * v * (1 - o) + 0.5 * c + i > 0.5).double()),
+     r"it returned v as a torch.float64 tensor of shape \(1,\)"),
     (ex.check_bptt_step, lambda g_o, v, o, gvn, gcn: g_o, r"must return the tuple \(g_v, g_c\), got Tensor"),
     (ex.check_conversion_factors, lambda ws, bs, ms, g: ws, r"must return the tuple \(weights, biases\), got list"),
     (ex.check_weight_mapping, lambda W, b, v: (W, b), r"must return the tuple \(W_q, b_q, threshold\), got tuple"),

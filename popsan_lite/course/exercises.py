@@ -144,11 +144,19 @@ def check_lif_step(fn, seed: int = 0) -> None:
         o_prev = _t(rng.random(n) < 0.5)
         inp = _t(rng.normal(0.2, 0.3, n))
         if case == 0:  # the boundary: exactly at threshold does not fire
-            c, v, o_prev, inp = torch.zeros(n), torch.zeros(n), torch.zeros(n), torch.full((n,), V_TH)
+            c, v, o_prev, inp = (torch.zeros(n, dtype=torch.float64), torch.zeros(n, dtype=torch.float64),
+                                 torch.zeros(n, dtype=torch.float64), torch.full((n,), V_TH, dtype=torch.float64))
         want_c = D_C * c + inp
         want_v = D_V * v * (1 - o_prev) + want_c
         want_o = (want_v > V_TH).double()
         gc, gv, go = _call(fn, c.clone(), v.clone(), o_prev.clone(), inp.clone(), what=what, returns="(c, v, o)")
+        for name, got in (("c", gc), ("v", gv), ("o", go)):  # the rest of the notebook runs on what it returns
+            if not isinstance(got, torch.Tensor) or got.dtype != c.dtype or tuple(got.shape) != tuple(c.shape):
+                kind = (f"a {got.dtype} tensor of shape {tuple(got.shape)}" if isinstance(got, torch.Tensor)
+                        else f"a {type(got).__name__}")
+                raise ExerciseError(f"{what}: given {c.dtype} tensors of shape {tuple(c.shape)}, it returned {name} as "
+                                    f"{kind}; the notebook's later cells (and the library) need every output in the "
+                                    "inputs' dtype and shape, the spikes as 0.0 and 1.0")
         if not _close(gc, want_c):
             raise ExerciseError(f"{what}: the current is wrong; c_t = d_c c_(t-1) + input, with d_c = {D_C}")
         if not _close(gv, D_V * v + want_c) and not _close(gv, want_v):
