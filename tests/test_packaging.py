@@ -80,14 +80,22 @@ def test_notebooks_command_copies_them_and_refuses_to_overwrite(tmp_path, capsys
     dest = tmp_path / "my course"
     assert main(["notebooks", str(dest)]) == 0
     n = len(list((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb")))
-    assert f"copied {n} notebooks and course.md" in capsys.readouterr().out
-    copied = sorted(p.name for p in dest.iterdir())
+    assert f"copied {n} notebooks, course.md and the RL primer, problem sets and capstone brief" in capsys.readouterr().out
+    copied = sorted(p.name for p in dest.iterdir() if p.is_file())
     assert copied == sorted(p.name for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb")) + ["course.md"]
+    # the pages the course guide links, where it links them (a student offline has the primer)
+    from popsan_lite.course.paths import STUDENT_PAGES
+    assert sorted(p.name for p in (dest / "instructor").iterdir()) == sorted(f"{n}.md" for n in STUDENT_PAGES)
+    assert (dest / "instructor" / "rl_primer.md").read_text() == (ROOT / "notebooks/instructor/rl_primer.md").read_text()
+    guide = (dest / "course.md").read_text()
+    assert all(f"instructor/{n}.md" in guide for n in STUDENT_PAGES)
+    assert not (dest / "instructor" / "problem_sets_key.md").exists()
     first = json.loads((dest / copied[0]).read_text())
     (dest / copied[0]).write_text("my edits")
     assert main(["notebooks", str(dest)]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"error: {dest} already holds {copied[0]} and {n} more; choose another folder, or pass --force")
+    assert err.startswith(f"error: {dest} already holds {copied[0]} and {n + len(STUDENT_PAGES)} more; choose another folder, "
+                          "or pass --force")
     assert (dest / copied[0]).read_text() == "my edits"
     assert main(["notebooks", str(dest), "--force"]) == 0
     assert json.loads((dest / copied[0]).read_text()) == first

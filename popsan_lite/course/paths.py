@@ -51,14 +51,22 @@ RESULTS = NOTEBOOKS / "results"
 README = REPO / "README.md"
 
 
+# the instructor pack's pages that students read (course.md links them): the week-0 primer, the problem sets
+# (their key stays in the pack) and the capstone brief; the student site and a student's copy both carry them
+STUDENT_PAGES = ("rl_primer", "problem_sets", "capstone")
+
+
 def copy_notebooks(dest, force: bool = False) -> str:
-    """Copy the notebooks and the course guide into ``dest`` (made if missing), for a student
-    who installed the package rather than cloning the repository. The notebooks find the shipped
-    checkpoints and results wherever they are copied. Refuses to overwrite a notebook unless
-    ``force``; returns what it did, in one sentence."""
+    """Copy the notebooks, the course guide and the students' pages of the instructor pack
+    (``STUDENT_PAGES``, under ``instructor/`` where the guide links them) into ``dest`` (made if
+    missing), for a student who installed the package rather than cloning the repository. The
+    notebooks find the shipped checkpoints and results wherever they are copied. Refuses to
+    overwrite a notebook unless ``force``; returns what it did, in one sentence."""
     dest = Path(dest).expanduser()
-    sources = sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb")) + [NOTEBOOKS / "course.md"]
-    if not sources[0].name.endswith(".ipynb") or not sources[-1].is_file():
+    notebooks = sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
+    pages = [NOTEBOOKS / "course.md"] + [NOTEBOOKS / "instructor" / f"{name}.md" for name in STUDENT_PAGES]
+    sources = notebooks + pages
+    if not notebooks or not all(p.is_file() for p in pages):
         raise UsageError(f"no notebooks were found at {NOTEBOOKS} (through {where_from()}); set {ENV} to a copy of "
                          f"the repository's notebooks/ folder, or reinstall the package")
     if dest.exists() and not dest.is_dir():
@@ -66,15 +74,16 @@ def copy_notebooks(dest, force: bool = False) -> str:
     if dest.resolve() == NOTEBOOKS.resolve():
         raise UsageError(f"{dest} is where the notebooks are copied from (through {where_from()}); choose another "
                          "folder to copy them into")
-    clash = [p.name for p in sources if (dest / p.name).exists()]
+    clash = [p.relative_to(NOTEBOOKS).as_posix() for p in sources if (dest / p.relative_to(NOTEBOOKS)).exists()]
     if clash and not force:
         raise UsageError(f"{dest} already holds {clash[0]}" + (f" and {len(clash) - 1} more" if len(clash) > 1 else "")
                          + "; choose another folder, or pass --force to overwrite them (your edits would be lost)")
     writable_dir(dest, "notebooks DEST")
+    writable_dir(dest / "instructor", "notebooks DEST")
     for path in sources:
-        atomic_write_bytes(dest / path.name, path.read_bytes())
-    return (f"copied {len(sources) - 1} notebooks and course.md from {NOTEBOOKS} into {dest}; "
-            f"open them with `jupyter lab {dest}`")
+        atomic_write_bytes(dest / path.relative_to(NOTEBOOKS), path.read_bytes())
+    return (f"copied {len(notebooks)} notebooks, course.md and the RL primer, problem sets and capstone brief "
+            f"(instructor/) from {NOTEBOOKS} into {dest}; open them with `jupyter lab {dest}`")
 
 
 def solutions_file(number: str) -> Path:

@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 from ..errors import UsageError
-from .paths import NOTEBOOKS, README
+from .paths import NOTEBOOKS, README, STUDENT_PAGES
 
 
 def execute_notebooks(dest: Path, smoke: bool, timeout: int = 1800) -> dict:
@@ -60,9 +60,6 @@ REFERENCE_PAGES = ("install", "teaching", "library", "cli", "runs", "sweeps", "n
                    "results", "benchmarks", "deviations", "testing")
 
 
-# the instructor pack's pages that students read (course.md links them): the week-0 primer, the problem sets
-# (their key stays in the pack) and the capstone brief
-STUDENT_PAGES = ("rl_primer", "problem_sets", "capstone")
 
 
 def stage(src: Path, executed: Path, instructor: bool = False) -> None:
