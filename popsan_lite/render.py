@@ -34,8 +34,11 @@ def rollout_frames(run_dir, policy: str = "best", chip: bool = False, episode: i
     by gymnasium (``render_mode="rgb_array"``); ``chip=True`` acts through the simulated Loihi.
 
     MuJoCo renders headless with ``MUJOCO_GL=egl`` (Mesa's EGL; set here unless already set) and
-    the classic-control tasks with pygame."""
+    the classic-control tasks with pygame (on a machine without a display, through SDL's dummy video
+    driver, which draws the same frames without printing "XDG_RUNTIME_DIR is invalid")."""
     os.environ.setdefault("MUJOCO_GL", "egl")
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     pol = load_run(run_dir, policy)
     if chip:
         net, post = deployed_popsan(pol, "rollout --loihi", "deterministic")

@@ -69,6 +69,8 @@ def test_a_find_the_bug_check_prints_the_symptom_never_the_fix(name, capsys):
     assert printed.startswith(f"Not yet: {name.split('.')[1]}: still buggy: ")
     assert not [fix for fix in FIXES[name] if fix in printed], printed
     assert set(FIXES) == {b[0] for b in BUGS}
+    if name == "04.polyak_average":  # the value the notebook's text uses, not a random case's
+        assert "polyak = 0.995" in printed and "moved 99.5% of the way" in printed
 
 
 def _detached_sample(mu, log_std):

@@ -329,6 +329,23 @@ def test_the_ppo_reference_preset(tmp_path, monkeypatch):
     assert (cfg.algo, cfg.steps, cfg.rollout_steps, cfg.num_envs, cfg.eval_every) == ("ppo", 10_000_000, 1000, 10, 200_000)
 
 
+def test_a_classic_control_rollout_renders_headless_without_sdls_warning(tmp_path, capsys):
+    """Notebook 04's rollout of two Pendulum runs printed "XDG_RUNTIME_DIR is invalid" twice (SDL, at C level)
+    on a machine without a display; rendering now goes through SDL's dummy video driver there."""
+    import os
+    import subprocess
+    import sys
+    assert main(["train", "--actor", "mlp", "--steps", "300", "--start-steps", "100", "--update-after", "100",
+                 "--eval-every", "300", "--eval-episodes", "1", "--hidden", "16", "16", "--quiet",
+                 "--out", str(tmp_path / "r")]) == 0
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "XDG_RUNTIME_DIR",
+                                                            "SDL_VIDEODRIVER")}
+    done = subprocess.run([sys.executable, "-m", "popsan_lite", "rollout", str(tmp_path / "r"), "--steps", "5",
+                           "--out", str(tmp_path / "r.gif")], capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "XDG_RUNTIME_DIR" not in done.stderr + done.stdout and (tmp_path / "r.gif").stat().st_size > 0
+
+
 def test_rollout_gif_of_a_mujoco_policy_and_its_loihi_twin(tmp_path, capsys):
     """The shipped InvertedPendulum policy rendered headless (MUJOCO_GL=egl), float and chip side by side."""
     pytest.importorskip("PIL")

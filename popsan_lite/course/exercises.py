@@ -327,10 +327,12 @@ def check_polyak_average(fn, seed: int = 0) -> None:
     copies 99.5% of the online network at every update."""
     what = "polyak_average"
     rng = _rng(seed, 25)
-    for _ in range(4):
+    for case in range(4):
         shape = tuple(int(k) for k in rng.integers(2, 6, size=int(rng.integers(1, 3))))
         target, online = _t(rng.normal(size=shape)), _t(rng.normal(size=shape))
         polyak = float(rng.uniform(0.9, 0.999))
+        if case == 0:  # the notebook's value first, so that the hint quotes the polyak the student has read
+            polyak = 0.995
         average = lambda polyak: polyak * target + (1 - polyak) * online  # noqa: B023 (used in this iteration only)
         got = _call(fn, target.clone(), online.clone(), polyak, what=what)
         if _close(got, polyak * online + (1 - polyak) * target) and not _close(got, average(polyak)):
