@@ -237,3 +237,27 @@ def test_the_site_boxes_every_exercise_and_folds_the_set_up_cells(tmp_path):
         tags = [c.metadata.get("tags", []) for c in nb.cells[:4] if c.cell_type == "code"]
         assert [{"remove-cell", "hide-cell", "hide-input"} & set(t) for t in tags] == [{"remove-cell"}, {"hide-cell"},
                                                                                       {"hide-input"}], path.name
+
+
+def test_a_saved_progress_bar_shows_its_final_state_on_the_site(tmp_path):
+    """tqdm's notebook bars are widgets whose saved text is their first state ("0% 0/8000"); the site shows the final
+    state from the saved widget state, and no widget is left for the page to load."""
+    import nbformat
+
+    from popsan_lite.course.site import WIDGET_STATE, WIDGET_VIEW, for_the_site
+    nb = nbformat.v4.new_notebook()
+    cell = nbformat.v4.new_code_cell("train(...)")
+    cell.outputs = [nbformat.v4.new_output("display_data", data={
+        "text/plain": "td3-popsan:   0%|          | 0/8000 [00:00<?, ?step/s]", WIDGET_VIEW: {"model_id": "box"}})]
+    nb.cells = [cell]
+    child = lambda name, **state: {"model_name": name, "state": state}
+    nb.metadata["widgets"] = {WIDGET_STATE: {"state": {
+        "box": child("HBoxModel", children=["IPY_MODEL_l", "IPY_MODEL_b", "IPY_MODEL_r"]),
+        "l": child("HTMLModel", value="td3-popsan:\u2007100%"), "b": child("FloatProgressModel", value=8000.0, max=8000.0),
+        "r": child("HTMLModel", value="\u20078000/8000\u2007[00:31&lt;00:00,\u2007257.1step/s]")}}}
+    nbformat.write(nb, tmp_path / "in.ipynb")
+    for_the_site(tmp_path / "in.ipynb", tmp_path / "out.ipynb")
+    out = nbformat.read(tmp_path / "out.ipynb", as_version=4)
+    assert out.cells[0].outputs[0]["data"] == {
+        "text/plain": "td3-popsan: 100%|██████████| 8000/8000 [00:31<00:00, 257.1step/s]"}
+    assert "widgets" not in out.metadata

@@ -124,13 +124,43 @@ def _site_tag(cell) -> str | None:
     return None
 
 
+WIDGET_VIEW, WIDGET_STATE = "application/vnd.jupyter.widget-view+json", "application/vnd.jupyter.widget-state+json"
+
+
+def _final_progress(nb) -> None:
+    """tqdm's bars, saved as Jupyter widgets, keep only their first state as text ("0% 0/8000"): each
+    becomes the text of its final state, read from the notebook's saved widget state ("100% 8000/8000
+    [...]"), and the widget itself is dropped (a page needs no widget JavaScript for a finished bar)."""
+    import html
+
+    state = nb.metadata.get("widgets", {}).get(WIDGET_STATE, {}).get("state", {})
+    for cell in nb.cells:
+        for out in cell.get("outputs", []):
+            view = out.get("data", {}).get(WIDGET_VIEW)
+            if view is None:
+                continue
+            box = state.get(view.get("model_id"), {})
+            parts = [state.get(c.removeprefix("IPY_MODEL_"), {}) for c in box.get("state", {}).get("children", [])]
+            kinds = [p.get("model_name") for p in parts]
+            if kinds == ["HTMLModel", "FloatProgressModel", "HTMLModel"]:
+                left, bar, right = (p["state"] for p in parts)
+                frac = bar["value"] / bar["max"] if bar.get("max") else 0.0
+                filled = round(10 * frac)
+                text = f"{left['value']}|{'█' * filled}{' ' * (10 - filled)}|{right['value']}"
+                out["data"]["text/plain"] = html.unescape(text).replace("\u2007", " ")
+            del out["data"][WIDGET_VIEW]
+    nb.metadata.pop("widgets", None)
+
+
 def for_the_site(path: Path, dest: Path) -> None:
     """An executed notebook as the site shows it: each exercise (from its "### Exercise" or "### Find
-    the silent bug" heading to the next heading or the end of its cell) in a box, and the three set-up cells every notebook
-    opens with folded or removed (myst-nb's cell tags); the notebook itself is unchanged."""
+    the silent bug" heading to the next heading or the end of its cell) in a box, the three set-up cells every notebook
+    opens with folded or removed (myst-nb's cell tags), and each progress bar at its final state
+    (``_final_progress``); the notebook itself is unchanged."""
     import nbformat
 
     nb = nbformat.read(path, as_version=4)
+    _final_progress(nb)
     for cell in nb.cells:
         if cell.cell_type == "markdown" and (m := EXERCISE_HEADING.search(cell.source)):
             nxt = re.compile(r"^#{1,3} ", re.M).search(cell.source, m.end())
