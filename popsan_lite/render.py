@@ -101,7 +101,9 @@ def side_by_side(*clips: list) -> list:
 def render_rollout(run_dirs, out, policy: str = "best", chip: bool = False, episode: int = 0, max_steps: int = 300,
                    size: int = 240, fps: int = 30, force: bool = False) -> dict:
     """One evaluation episode of each run (side by side when several) as an animated GIF at ``out``
-    (a file that exists already only with ``force``, never a run folder's own file)."""
+    (a file that exists already only with ``force``, never a run folder's own file). ``rendered`` counts
+    the frames rendered (the first state and one per step), ``frames`` those the GIF holds: Pillow
+    writes a run of identical frames (a balanced pendulum, a clip that ended) as one longer frame."""
     run_dirs = [run_dirs] if isinstance(run_dirs, (str, Path)) else list(run_dirs)
     output_file(out, "rollout --out", force)  # before the episodes are rendered
     clips, returns = [], []
@@ -111,5 +113,9 @@ def render_rollout(run_dirs, out, policy: str = "best", chip: bool = False, epis
         returns.append(round(ret, 2))
     frames = side_by_side(*clips) if len(clips) > 1 else clips[0]
     path = write_gif(frames, out, fps, size=size * len(clips))
-    return {"written": str(path), "runs": [str(d) for d in run_dirs], "frames": len(frames), "returns": returns,
-            "policy": policy, "loihi": chip, "episode": episode}
+    from PIL import Image
+
+    with Image.open(path) as gif:  # what the file holds: Pillow merges identical consecutive frames into one
+        in_file = gif.n_frames
+    return {"written": str(path), "runs": [str(d) for d in run_dirs], "rendered": len(frames), "frames": in_file,
+            "returns": returns, "policy": policy, "loihi": chip, "episode": episode}

@@ -365,7 +365,7 @@ def test_rollout_gif_of_a_mujoco_policy_and_its_loihi_twin(tmp_path, capsys):
     assert main(["rollout", str(run), str(run), "--out", str(out), "--steps", "20", "--size", "64"]) == 0
     info = json.loads(capsys.readouterr().out)
     gif = Image.open(out)
-    assert gif.size == (128, 64) and gif.n_frames == info["frames"] == 21
+    assert gif.size == (128, 64) and gif.n_frames == info["frames"] <= info["rendered"] == 21
     assert main(["rollout", str(run), "--loihi", "--out", str(tmp_path / "chip.gif"), "--steps", "5", "--size", "32"]) == 0
     assert json.loads(capsys.readouterr().out)["loihi"] is True
 
