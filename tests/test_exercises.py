@@ -124,7 +124,7 @@ def test_an_exercise_that_calls_an_unfinished_one_names_that_one():
                               "exercise), then check this one again")
 
 
-@pytest.mark.parametrize("check, wrong, message", [
+TYPICAL_MISTAKES = [
     (ex.check_lif_step, lambda c, v, o, i: (0.5 * c + i, 0.75 * v + 0.5 * c + i, (0.75 * v + 0.5 * c + i > 0.5).double()),
      "ignores the reset"),
     (ex.check_lif_step, lambda c, v, o, i: (0.5 * c + i, 0.75 * v * (1 - o) + 0.5 * c + i, (0.75 * v * (1 - o) + 0.5 * c + i >= 0.5).double()),
@@ -134,15 +134,15 @@ def test_an_exercise_that_calls_an_unfinished_one_names_that_one():
      "that is the printed eq. 9"),
     (ex.check_gaussian_field, lambda s, mu, sigma: torch.exp(-((s - mu) / sigma) ** 2), "missing the factor 1/2"),
     (ex.check_deterministic_encoder, None, "subtract 1 - eps"),
-    (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * (1 - d) * torch.maximum(q1, q2), "use the min"),
-    (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * torch.minimum(q1, q2), "must not bootstrap"),
+    (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * (1 - d) * torch.maximum(q1, q2), "too high wherever the two target critics disagree"),
+    (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * torch.minimum(q1, q2), r"wrong at the terminal transitions \(d = 1\) only: at \[1\]"),
     (ex.check_target_action, lambda mu, n, s, c, lim: (mu + s * n).clamp(-lim, lim), "clip the noise itself"),
     (ex.check_squashed_log_prob, lambda u, mu, ls: torch.distributions.Normal(mu, ls.exp()).log_prob(u).sum(-1),
      "change of variables"),
     (ex.check_gae, lambda r, v, nv, e, g, l: __import__("popsan_lite.rl.ppo", fromlist=["gae"]).gae(r, v, nv, torch.zeros_like(e), g, l)[0],
      "must be cut"),
     (ex.check_conversion_factors, lambda ws, bs, ms, g: ([g * w / m for w, m in zip(ws, ms)], [g * b / m for b, m in zip(bs, ms)]),
-     "previous layer's maximum"),
+     "the first layer's weights are right, the later ones are not"),
     (ex.check_l2_separation, lambda e: float(torch.cdist(e, e).mean()), "not the zero self-distances"),
     (ex.check_l2_separation, lambda e: float((torch.pdist(e) ** 2).mean()), "not its square"),
     (ex.check_integer_decay, lambda x, d: (x * (4096 - d)) >> 12, "rounds down"),
@@ -153,31 +153,31 @@ def test_an_exercise_that_calls_an_unfinished_one_names_that_one():
     (ex.check_standard_error, lambda v: float(np.std(v, ddof=1)), "sqrt"),
     (ex.check_soft_q_target, lambda r, d, q1, q2, lp, al, g: r + g * (1 - d) * torch.minimum(q1, q2), "that is TD3's target"),
     (ex.check_soft_q_target, lambda r, d, q1, q2, lp, al, g: r + g * (1 - d) * (torch.minimum(q1, q2) + al * lp),
-     "subtract it, do not add it"),
-    (ex.check_soft_q_target, lambda r, d, q1, q2, lp, al, g: r + g * (1 - d) * (torch.maximum(q1, q2) - al * lp), "use the min"),
+     r"grows as the next action becomes \*more\* probable"),
+    (ex.check_soft_q_target, lambda r, d, q1, q2, lp, al, g: r + g * (1 - d) * (torch.maximum(q1, q2) - al * lp), "too high wherever the two target critics disagree"),
     (ex.check_clipped_surrogate, lambda lp, lo, A, c: torch.min(torch.exp(lp - lo) * A, torch.exp(lp - lo).clamp(1 - c, 1 + c) * A).mean(),
-     "return minus the mean"),
-    (ex.check_clipped_surrogate, lambda lp, lo, A, c: -(torch.exp(lp - lo).clamp(1 - c, 1 + c) * A).mean(), "take the min"),
-    (ex.check_clipped_surrogate, lambda lp, lo, A, c: -(torch.exp(lp - lo) * A).mean(), "clip the ratio"),
+     "would make advantageous actions .less. likely"),
+    (ex.check_clipped_surrogate, lambda lp, lo, A, c: -(torch.exp(lp - lo).clamp(1 - c, 1 + c) * A).mean(), "your loss still counts the clipped gain"),
+    (ex.check_clipped_surrogate, lambda lp, lo, A, c: -(torch.exp(lp - lo) * A).mean(), "does not change when the clip range does"),
     (ex.check_clipped_surrogate, lambda lp, lo, A, c: -torch.min(lp / lo * A, (lp / lo).clamp(1 - c, 1 + c) * A).mean(),
-     r"rho = exp\(logp - logp_old\)"),
+     r"clipped_surrogate: it returned -?[0-9.]+, expected -?[0-9.]+ \(a minibatch of \d+, clip = 0\.\d+\)$"),
     (ex.check_clipped_surrogate, lambda lp, lo, A, c: -torch.min(torch.exp(lp - lo) * A, torch.exp(lp - lo).clamp(1 - c, 1 + c) * A),
      "must return one number"),
     (ex.check_ratesan_probabilities, lambda s: torch.cat([(s / 3).clamp(0, 1), (-s / 3).clamp(0, 1)], 1), "interleave the pairs"),
     (ex.check_ratesan_probabilities, lambda s: torch.stack([(s / 3).clamp(min=0), (-s / 3).clamp(min=0)], -1).flatten(1),
      "clip s / 3 to"),
     (ex.check_ratesan_probabilities, lambda s: s.abs() / 3, r"must return \(B, 2 obs_dim\)"),
-    (ex.check_population_decoder, lambda c, T, w, b: (c.view(c.shape[0], *w.shape) * w).sum(-1) + b, "divide the counts by T"),
-    (ex.check_population_decoder, lambda c, T, w, b: ((c / T).view(c.shape[0], *w.shape) * w).sum(-1), "add each action's bias"),
+    (ex.check_population_decoder, lambda c, T, w, b: (c.view(c.shape[0], *w.shape) * w).sum(-1) + b, "the actions change with the timestep count T"),
+    (ex.check_population_decoder, lambda c, T, w, b: ((c / T).view(c.shape[0], *w.shape) * w).sum(-1), "a silent population decodes to 0 whatever the bias says"),
     (ex.check_population_decoder, lambda c, T, w, b: ((c / T).view(c.shape[0], w.shape[1], w.shape[0]).transpose(1, 2) * w).sum(-1) + b,
-     "population j holding neurons"),
-    (ex.check_standardise, lambda p, m: (p - p.mean(0)) / p.std(0), "floor the standard deviation"),
-    (ex.check_standardise, lambda p, m: (p - p.mean(0)) / np.maximum(p.std(0, ddof=1), m), "ddof = 0"),
-    (ex.check_compartment_updates, lambda n, sizes, T: T * (n + len(sizes) + sum(sizes)), "T \\+ K steps"),
-    (ex.check_compartment_updates, lambda n, sizes, T: (T + len(sizes)) * sum(sizes), "relay compartments"),
+     "is each action read from its own population"),
+    (ex.check_standardise, lambda p, m: (p - p.mean(0)) / p.std(0), "as wide as a neuron that really varies; min_scale = .* is ignored"),
+    (ex.check_standardise, lambda p, m: (p - p.mean(0)) / np.maximum(p.std(0, ddof=1), m), "its spread is not the points. own"),
+    (ex.check_compartment_updates, lambda n, sizes, T: T * (n + len(sizes) + sum(sizes)), "the right compartments, over too few chip steps"),
+    (ex.check_compartment_updates, lambda n, sizes, T: (T + len(sizes)) * sum(sizes), "only the LIF neurons counted"),
     (ex.check_welch_t, lambda a, b: (np.mean(b) - np.mean(a)) / np.sqrt(np.var(a, ddof=1) / len(a) + np.var(b, ddof=1) / len(b)),
-     "in that order"),
-    (ex.check_welch_t, lambda a, b: (np.mean(a) - np.mean(b)) / np.sqrt(np.var(a) / len(a) + np.var(b) / len(b)), "ddof = 1"),
+     "positive when b is the better design"),
+    (ex.check_welch_t, lambda a, b: (np.mean(a) - np.mean(b)) / np.sqrt(np.var(a) / len(a) + np.var(b) / len(b)), "as if a handful of seeds knew their own spread"),
     # a function that returns one value where a tuple is due gets the sentence, not an unpacking traceback
     (ex.check_lif_step, lambda c, v, o, i: c, r"must return the tuple \(c, v, o\), got Tensor"),
     # spikes as booleans or in float32, or one neuron's values for a population: "correct" meant a crash later
@@ -192,7 +192,10 @@ def test_an_exercise_that_calls_an_unfinished_one_names_that_one():
     (ex.check_bptt_step, lambda g_o, v, o, gvn, gcn: g_o, r"must return the tuple \(g_v, g_c\), got Tensor"),
     (ex.check_conversion_factors, lambda ws, bs, ms, g: ws, r"must return the tuple \(weights, biases\), got list"),
     (ex.check_weight_mapping, lambda W, b, v: (W, b), r"must return the tuple \(W_q, b_q, threshold\), got tuple"),
-])
+]
+
+
+@pytest.mark.parametrize("check, wrong, message", TYPICAL_MISTAKES)
 def test_typical_mistakes_get_their_sentence(check, wrong, message):
     if wrong is None:  # a hard-reset encoder
         def wrong(A, T):
@@ -240,11 +243,11 @@ def _sol(name):
     (ex.check_gae, lambda r, v, nv, e, g, l: _sol("06.gae")(r, v, nv, e, 0.99, l), "gamma is fixed at 0.99"),
     (ex.check_gae, lambda r, v, nv, e, g, l: _sol("06.gae")(r, v, nv, e, g, 0.95), "lam is fixed at 0.95"),
     (ex.check_clipped_surrogate, lambda lp, lo, A, c: _sol("06.clipped_surrogate")(lp, lo, A, 0.2), "clip is fixed at 0.2"),
-    (ex.check_conversion_factors, lambda ws, bs, ms, g: _sol("07.conversion_factors")(ws, bs, ms, 1.0), "global factor g"),
+    (ex.check_conversion_factors, lambda ws, bs, ms, g: _sol("07.conversion_factors")(ws, bs, ms, 1.0), "every weight is 1/g times too large"),
     (ex.check_standardise, lambda p, m: _sol("09.standardise")(p, 0.1), "min_scale is fixed at 0.1"),
     (ex.check_weight_mapping, lambda W, b, v: _sol("10.weight_mapping")(W, b, 0.5), "v_th is fixed at 0.5"),
     (ex.check_kde_at, lambda p, x, h: _sol("09.kde_at")(p, x, 0.5), "the mean over points"),
-    (ex.check_population_decoder, lambda c, T, w, b: _sol("08.population_decoder")(c, 5, w, b), "a_j = sum_k"),
+    (ex.check_population_decoder, lambda c, T, w, b: _sol("08.population_decoder")(c, 5, w, b), "is each action read from its own population"),
     (ex.check_firing_count, lambda cur, T: _sol("01.firing_count")(cur, 5), "the neuron spikes"),
     (ex.check_deterministic_encoder, lambda A, T: _sol("03.deterministic_encoder")(A, 5), "must return shape"),
 ])
@@ -263,7 +266,7 @@ def test_feedback_names_the_actual_mistake():
     with pytest.raises(ExerciseError, match="L1"):
         ex.check_l2_separation(lambda e: float(torch.pdist(e, p=1).mean()))
     # the integer-decay hint quotes the real numbers: -7 at d = 2048 shifts to -4, truncates to -3
-    with pytest.raises(ExerciseError, match=r"x = -7, d = 2048: the shift gives -4, Loihi -3"):
+    with pytest.raises(ExerciseError, match=r"x = -7, d = 2048 gave -4, the chip gives -3"):
         ex.check_integer_decay(lambda x, d: (x * (4096 - d)) >> 12)
     # the standard +1e-6 stabiliser of the tanh correction is accepted
     def stabilised(u, mu, log_std):
@@ -281,6 +284,22 @@ def test_feedback_names_the_actual_mistake():
 
 def _dn_solution():
     return solution("13.dn_step")
+
+
+# the exercises whose prompts state a goal, not a formula (notebooks 04-12): their feedback names the symptom and
+# the case, never the formula or the fix, or it would hand over what the prompt leaves to the student
+GOAL_CHECKERS = {ex.check_td3_target, ex.check_soft_q_target, ex.check_clipped_surrogate, ex.check_conversion_factors,
+                 ex.check_population_decoder, ex.check_standardise, ex.check_integer_decay,
+                 ex.check_compartment_updates, ex.check_welch_t}
+FIX_WORDS = re.compile(r"\b(use|multiply|divide|subtract|add|take|clip the|floor|ddof)\b|min\(|max\(|sqrt|sign\(|>>")
+
+
+@pytest.mark.parametrize("check, wrong, message", [m for m in TYPICAL_MISTAKES if m[0] in GOAL_CHECKERS])
+def test_a_goal_exercise_feedback_names_the_symptom_never_the_fix(check, wrong, message):
+    with pytest.raises(ExerciseError) as err:
+        check(wrong)
+    text = str(err.value)
+    assert not FIX_WORDS.search(text), text
 
 
 NB13_WRONG = [
@@ -355,7 +374,7 @@ def _short_window_encoder(A, T):  # right for T < 20, then drifts: a float32 acc
     (ex.check_pseudo_gradient, lambda v: (v - 0.5).abs() < 0.5, "floating-point tensor.*torch.bool tensor"),
     (ex.check_weight_mapping, _weight_only_scale, r"the scale must fit the bias too, 255 / max\(\|W\|, \|b\|\)"),
     (ex.check_deterministic_encoder, _short_window_encoder, "deterministic_encoder"),
-    (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * (1 - d) * (q1 + q2) / 2, "the mean of the two target critics"),
+    (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * (1 - d) * (q1 + q2) / 2, "by half their gap"),
     (ex.check_target_action, lambda mu, n, s, c, lim: _sol("04.target_action")(mu, n, 0.2 * lim / lim, 0.5, lim),
      "sigma at 0.2, c at 0.5 are fixed in your function"),
 ], ids=["half-detached-ratio", "detached-ratio", "loss-from-a-float", "boolean-pseudo-gradient", "scale-ignores-bias", "long-window",

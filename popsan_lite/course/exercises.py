@@ -113,6 +113,21 @@ def _t(x) -> torch.Tensor:
     return torch.as_tensor(np.asarray(x, dtype=np.float64))
 
 
+def _case(got, want, inputs: dict, atol: float = 1e-6) -> str:
+    """The first entry where ``got`` and ``want`` differ, with the inputs there: what a symptom-only
+    message shows ("at [2] (r = 0.31, d = 1) it returned 1.85, expected 0.31")."""
+    g = np.asarray(torch.as_tensor(got, dtype=torch.float64).detach() if isinstance(got, torch.Tensor) else got,
+                   dtype=float)
+    w = np.asarray(torch.as_tensor(want, dtype=torch.float64) if isinstance(want, torch.Tensor) else want, dtype=float)
+    if g.shape != w.shape:
+        return f"it returned shape {g.shape}, expected {w.shape}"
+    at = tuple(int(k) for k in np.argwhere(~np.isclose(g, w, atol=atol, rtol=0))[0]) if g.ndim else ()
+    shown = ", ".join(f"{k} = {np.asarray(v, dtype=float)[at[:np.ndim(v)]]:.4g}" if np.ndim(v) else f"{k} = {v:.4g}"
+                      for k, v in inputs.items())
+    where = " ".join(x for x in (f"at {list(at)}" if at else "", f"({shown})" if shown else "") if x)
+    return f"{where + ' ' if where else ''}it returned {g[at]:.4g}, expected {w[at]:.4g}"
+
+
 def _hard_coded(what: str, got, compute, params: dict, usual: dict) -> None:
     """Raise if ``got`` is what ``compute(**params)`` gives with one parameter replaced by its usual
     value (``usual``) but not with the value passed: the student hard-coded that parameter."""
@@ -282,16 +297,19 @@ def check_td3_target(fn, seed: int = 0) -> None:
         gamma = float(rng.uniform(0.5, 0.98))
         target = lambda gamma, q=torch.minimum, dd=d: r + gamma * (1 - dd) * q(q1, q2)  # noqa: B023 (used in this iteration only)
         got = _call(fn, r.clone(), d.clone(), q1.clone(), q2.clone(), gamma, what=what)
+        case = lambda: _case(got, target(gamma), {"r": r, "d": d, "q1_targ": q1, "q2_targ": q2, "gamma": gamma})  # noqa: B023
         if _close(got, target(gamma, torch.maximum)):
-            raise ExerciseError(f"{what}: use the min of the two target critics (clipped double-Q), not the max")
+            raise ExerciseError(f"{what}: too high wherever the two target critics disagree: {case()}; the target is "
+                                "as optimistic as the more optimistic critic, the overestimation TD3 exists to resist")
         if _close(got, target(gamma, lambda a, b: (a + b) / 2)):
-            raise ExerciseError(f"{what}: the mean of the two target critics keeps the overestimation that TD3's "
-                                "clipped double-Q removes; take their min")
+            raise ExerciseError(f"{what}: too high wherever the two target critics disagree, by half their gap: "
+                                f"{case()}; TD3's target keeps none of the more optimistic critic's estimate")
         if _close(got, target(gamma, dd=0.0)):
-            raise ExerciseError(f"{what}: a terminal transition (d = 1) must not bootstrap: multiply by (1 - d)")
+            raise ExerciseError(f"{what}: wrong at the terminal transitions (d = 1) only: {case()}; after a terminal "
+                                "state nothing more is earned")
         _hard_coded(what, got, target, {"gamma": gamma}, {"gamma": 0.99})
         if not _close(got, target(gamma)):
-            raise ExerciseError(f"{what}: y = r + gamma (1 - d) min(Q_targ,1, Q_targ,2)")
+            raise ExerciseError(f"{what}: wrong {case()}")
     _ok(what)
 
 
@@ -382,15 +400,19 @@ def check_soft_q_target(fn, seed: int = 0) -> None:
         alpha, gamma = float(rng.uniform(0.05, 0.6)), float(rng.uniform(0.5, 0.98))
         target = lambda alpha, gamma, q=torch.minimum, sign=-1.0: r + gamma * (1 - d) * (q(q1, q2) + sign * alpha * logp)  # noqa: B023 (used in this iteration only)
         got = _call(fn, r.clone(), d.clone(), q1.clone(), q2.clone(), logp.clone(), alpha, gamma, what=what)
+        case = lambda: _case(got, target(alpha, gamma), {"r": r, "d": d, "q1_targ": q1, "q2_targ": q2,  # noqa: B023
+                                                          "logp_next": logp, "alpha": alpha, "gamma": gamma})  # noqa: B023
         if _close(got, target(0.0, gamma)):
-            raise ExerciseError(f"{what}: that is TD3's target; the soft target also subtracts alpha log pi(a'|s')")
+            raise ExerciseError(f"{what}: it does not depend on logp_next or alpha: {case()}; that is TD3's target, "
+                                "with no reward for the next action's entropy")
         if _close(got, target(alpha, gamma, sign=1.0)):
-            raise ExerciseError(f"{what}: the entropy bonus is -alpha log pi(a'|s'): subtract it, do not add it")
+            raise ExerciseError(f"{what}: it grows as the next action becomes *more* probable: {case()}; an entropy "
+                                "bonus rewards the policy for being unsure")
         if _close(got, target(alpha, gamma, q=torch.maximum)):
-            raise ExerciseError(f"{what}: use the min of the two target critics, as TD3 does")
+            raise ExerciseError(f"{what}: too high wherever the two target critics disagree: {case()}")
         _hard_coded(what, got, target, {"alpha": alpha, "gamma": gamma}, {"alpha": 0.2, "gamma": 0.99})
         if not _close(got, target(alpha, gamma)):
-            raise ExerciseError(f"{what}: y = r + gamma (1 - d) (min(Q1', Q2') - alpha log pi(a'|s'))")
+            raise ExerciseError(f"{what}: wrong {case()}")
     _ok(what)
 
 
@@ -484,15 +506,21 @@ def check_clipped_surrogate(fn, seed: int = 0) -> None:
         got = _call(fn, logp_in, logp_old.clone(), adv.clone(), eps, what=what)
         if torch.as_tensor(got).numel() != 1:
             raise ExerciseError(f"{what} must return one number: the mean over the minibatch")
+        value, want = float(torch.as_tensor(got).detach()), float(loss(eps))
         if _close(got, -loss(eps)):
-            raise ExerciseError(f"{what}: the optimiser minimises, so return minus the mean of the surrogate")
+            raise ExerciseError(f"{what}: it returned {value:.4g}, expected {want:.4g} (a minibatch of {n}, clip = {eps:.3f}): "
+                                "minimising it would make advantageous actions *less* likely")
         if _close(got, -(rho.clamp(1 - eps, 1 + eps) * adv).mean()):
-            raise ExerciseError(f"{what}: take the min of the unclipped and the clipped term, so the clip only ever removes incentive")
+            raise ExerciseError(f"{what}: it returned {value:.4g}, expected {want:.4g} (a minibatch of {n}, clip = {eps:.3f}): "
+                                "where the ratio has left the clip range on the side the advantage favours, your loss "
+                                "still counts the clipped gain, and where it left on the other side it hides the loss")
         if _close(got, -(rho * adv).mean()):
-            raise ExerciseError(f"{what}: clip the ratio to [1 - eps, 1 + eps] in the second term")
+            raise ExerciseError(f"{what}: it returned {value:.4g}, expected {want:.4g} (a minibatch of {n}, clip = {eps:.3f}): "
+                                "it does not change when the clip range does, so nothing stops a step from moving "
+                                "the policy far from the one that collected the data")
         _hard_coded(what, got, loss, {"clip": eps}, {"clip": 0.2})
         if not _close(got, loss(eps)):
-            raise ExerciseError(f"{what}: rho = exp(logp - logp_old); -mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A))")
+            raise ExerciseError(f"{what}: it returned {value:.4g}, expected {want:.4g} (a minibatch of {n}, clip = {eps:.3f})")
         if not isinstance(got, torch.Tensor) or not got.requires_grad:
             raise ExerciseError(f"{what}: its value is right, but no gradient flows from it to logp (was the ratio "
                                 "detached, or the loss rebuilt from a number?): the policy could not learn from it")
@@ -559,14 +587,23 @@ def check_conversion_factors(fn, seed: int = 0) -> None:
                        returns="(weights, biases)")
         if len(gw) != len(weights) or len(gb) != len(biases):
             raise ExerciseError(f"{what} must return one weight matrix and one bias per layer ({len(weights)} here)")
+        wrong_w = [k for k, (a, b) in enumerate(zip(gw, want_w)) if not _close(a, b)]
         if all(_close(a, g * w / m) for a, w, m in zip(gw, weights, maxima)):
-            raise ExerciseError(f"{what}: the weights also take the previous layer's maximum: W_k g lambda_(k-1) / lambda_k")
+            raise ExerciseError(f"{what}: the first layer's weights are right, the later ones are not (layers "
+                                f"{', '.join(str(k + 1) for k in wrong_w)} of {len(weights)}, maxima {maxima}): a later "
+                                "layer's input is the layer below's output, rescaled already")
         if all(_close(a, w * p / m) for a, w, p, m in zip(gw, weights, prev, maxima)):
-            raise ExerciseError(f"{what}: multiply by the global factor g (the argument, {g} here)")
-        if not all(_close(a, b) for a, b in zip(gw, want_w)):
-            raise ExerciseError(f"{what}: W_k^SNN = g W_k lambda_(k-1) / lambda_k, with lambda_0 = 1")
-        if not all(_close(a, b) for a, b in zip(gb, want_b)):
-            raise ExerciseError(f"{what}: b_k^SNN = g b_k / lambda_k")
+            raise ExerciseError(f"{what}: every weight is 1/g times too large (g = {g} here): the largest activation of "
+                                "each layer comes out at 1, not at g")
+        if wrong_w:
+            k = wrong_w[0]
+            raise ExerciseError(f"{what}: layer {k + 1}'s weights are wrong (maxima {maxima}, g = {g}): "
+                                f"{_case(gw[k], want_w[k], {})}")
+        wrong_b = [k for k, (a, b) in enumerate(zip(gb, want_b)) if not _close(a, b)]
+        if wrong_b:
+            k = wrong_b[0]
+            raise ExerciseError(f"{what}: the weights are right, layer {k + 1}'s biases are not (maxima {maxima}, "
+                                f"g = {g}): {_case(gb[k], want_b[k], {})}")
     _ok(what)
 
 
@@ -672,11 +709,15 @@ def check_population_decoder(fn, seed: int = 0) -> None:
     if _shape(got) != (B, act_dim):
         raise ExerciseError(f"{what} must return (B, act_dim) = {(B, act_dim)}: one action per population")
     if _close(got, (counts.view(B, act_dim, pop) * weight).sum(-1) + bias):
-        raise ExerciseError(f"{what}: decode firing rates, not counts: divide the counts by T")
+        raise ExerciseError(f"{what}: the actions change with the timestep count T (T = {T} here): the same firing "
+                            f"rates over a longer window would give other actions; {_case(got, want, {})}")
     if _close(got, ((counts / T).view(B, act_dim, pop) * weight).sum(-1)):
-        raise ExerciseError(f"{what}: add each action's bias b_j")
+        raise ExerciseError(f"{what}: a silent population decodes to 0 whatever the bias says; every action is off by "
+                            f"its own constant: {_case(got, want, {})}")
     if not _close(got, want):
-        raise ExerciseError(f"{what}: a_j = sum_k w_jk (counts_jk / T) + b_j, population j holding neurons j*pop .. (j+1)*pop - 1")
+        raise ExerciseError(f"{what}: wrong for B = {B}, T = {T}, {act_dim} actions of {pop} neurons each: "
+                            f"{_case(got, want, {})}; is each action read from its own population (its {pop} "
+                            "neurons in a row), with its own row of weights?")
     _ok(what)
 
 
@@ -712,14 +753,18 @@ def check_standardise(fn, seed: int = 0) -> None:
     got = np.asarray(_call(fn, pts.copy(), min_scale, what=what), dtype=float)
     if got.shape != pts.shape:
         raise ExerciseError(f"{what} must return an array shaped like points, {pts.shape}")
+    spread = float(np.abs(got[:, 0]).max()) if got.size else 0.0
     if np.allclose(got, (pts - pts.mean(0)) / pts.std(0)):
-        raise ExerciseError(f"{what}: floor the standard deviation at min_scale, or a nearly constant rate is blown up")
+        raise ExerciseError(f"{what}: a neuron whose rate is 0.4 on {n - 5} of {n} points (0.6 on the rest) comes out "
+                            f"spread to +-{spread:.2f}, as wide as a neuron that really varies; min_scale = "
+                            f"{min_scale:.4g} is ignored")
     if np.allclose(got, (pts - pts.mean(0)) / np.maximum(pts.std(0, ddof=1), min_scale)):
-        raise ExerciseError(f"{what}: use the population standard deviation (ddof = 0), as the library does")
+        raise ExerciseError(f"{what}: the varying column comes out slightly narrower than the library's "
+                            f"({_case(got, want, {})}): its spread is not the points' own")
     if np.allclose(got, (pts - pts.mean(0)) / np.maximum(pts.std(0), 0.1)) and not np.allclose(got, want):
         raise ExerciseError(f"{what}: min_scale is fixed at 0.1 in your function; use the argument min_scale")
     if not np.allclose(got, want):
-        raise ExerciseError(f"{what}: (points - mean) / max(std, min_scale), column by column")
+        raise ExerciseError(f"{what}: wrong on {n} points with min_scale = {min_scale:.4g}: {_case(got, want, {})}")
     _ok(what)
 
 
@@ -753,15 +798,19 @@ def check_welch_t(fn, seed: int = 0) -> None:
         y = rng.normal(rng.uniform(2000, 5000), rng.uniform(100, 900), nb)
         want = float((x.mean() - y.mean()) / np.sqrt(x.var(ddof=1) / na + y.var(ddof=1) / nb))
         got = float(_call(fn, list(x), list(y), what=what))
+        sizes = f"{na} seeds against {nb}"
         if abs(got + want) < 1e-9 and abs(want) > 1e-9:
-            raise ExerciseError(f"{what}: mean(a) - mean(b), in that order")
+            raise ExerciseError(f"{what}: {sizes}: it returned {got:.4g}, expected {want:.4g}: positive when b is the "
+                                "better design")
         if abs(got - float((x.mean() - y.mean()) / np.sqrt(x.var() / na + y.var() / nb))) < 1e-9:
-            raise ExerciseError(f"{what}: use the sample variances (ddof = 1)")
+            raise ExerciseError(f"{what}: {sizes}: it returned {got:.4g}, expected {want:.4g}: too large, as if a "
+                                "handful of seeds knew their own spread better than they can")
         if abs(got - float((x.mean() - y.mean()) / np.sqrt((x.var(ddof=1) + y.var(ddof=1)) / 2 * (1 / na + 1 / nb)))) < 1e-9 \
                 and na != nb:
-            raise ExerciseError(f"{what}: that is Student's pooled t; Welch's keeps the two variances apart: var(a) / n_a + var(b) / n_b")
+            raise ExerciseError(f"{what}: {sizes}: it returned {got:.4g}, expected {want:.4g}: right when both designs "
+                                "have as many seeds, wrong when they do not (that is Student's pooled t)")
         if abs(got - want) > 1e-9:
-            raise ExerciseError(f"{what}: (mean(a) - mean(b)) / sqrt(var(a) / n_a + var(b) / n_b), var with ddof = 1")
+            raise ExerciseError(f"{what}: {sizes}: it returned {got:.4g}, expected {want:.4g}")
     _ok(what)
 
 
@@ -779,10 +828,12 @@ def check_integer_decay(fn, seed: int = 0) -> None:
             floor = (x * (4096 - d)) >> 12
             if np.array_equal(got, floor):
                 i = int(np.flatnonzero(floor != want)[0])
-                raise ExerciseError(f"{what}: a right shift of a negative number rounds down (x = {x[i]}, d = {d}: the "
-                                    f"shift gives {floor[i]}, Loihi {want[i]}); Loihi truncates toward zero: shift "
-                                    "|x (4096 - d)| and restore the sign")
-            raise ExerciseError(f"{what}: sign(y) (|y| >> 12) with y = x (4096 - d), for d = {d}")
+                raise ExerciseError(f"{what}: right on every positive x, one too low on some negative ones: x = {x[i]}, "
+                                    f"d = {d} gave {got[i]}, the chip gives {want[i]} (a right shift of a negative "
+                                    "number rounds down)")
+            i = int(np.flatnonzero(got.reshape(-1)[:len(want)] != want)[0]) if got.shape == want.shape else 0
+            raise ExerciseError(f"{what}: for d = {d}, " + (f"x = {x[i]} gave {got[i]}, the chip gives {want[i]}"
+                                if got.shape == want.shape else f"it returned shape {got.shape}, expected {want.shape}"))
     _ok(what)
 
 
@@ -846,12 +897,14 @@ def check_compartment_updates(fn, seed: int = 0) -> None:
         K = len(sizes)
         want = (T + K) * (n_in + K + sum(sizes))
         got = int(_call(fn, n_in, tuple(sizes), T, what=what))
+        case = f"n_in = {n_in}, sizes = {tuple(sizes)}, T = {T}: it returned {got}, expected {want}"
         if got == T * (n_in + K + sum(sizes)) and got != want:
-            raise ExerciseError(f"{what}: the pipelined chip runs T + K steps, one more per layer, not T")
+            raise ExerciseError(f"{what}: {case}, too few by the same count for every extra layer: the right "
+                                "compartments, over too few chip steps")
         if got == (T + K) * sum(sizes) and got != want:
-            raise ExerciseError(f"{what}: count the encoder's relay compartments and the bias neurons too")
+            raise ExerciseError(f"{what}: {case}: the right number of steps, but only the LIF neurons counted")
         if got != want:
-            raise ExerciseError(f"{what}: (T + K) x (n_in + K + sum(sizes)), K = number of layers")
+            raise ExerciseError(f"{what}: {case}")
     _ok(what)
 
 
