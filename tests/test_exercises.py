@@ -124,33 +124,43 @@ def test_an_exercise_that_calls_an_unfinished_one_names_that_one():
                               "exercise), then check this one again")
 
 
+def _hard_reset_encoder(A, T):
+    v, out = torch.zeros_like(A), []
+    for _ in range(T):
+        v = v + A
+        s = (v > 1 - 1e-3).double()
+        out.append(s)
+        v = v * (1 - s)
+    return torch.stack(out)
+
+
 TYPICAL_MISTAKES = [
     (ex.check_lif_step, lambda c, v, o, i: (0.5 * c + i, 0.75 * v + 0.5 * c + i, (0.75 * v + 0.5 * c + i > 0.5).double()),
-     "ignores the reset"),
+     "right where the neuron did not spike last step, wrong where it did"),
     (ex.check_lif_step, lambda c, v, o, i: (0.5 * c + i, 0.75 * v * (1 - o) + 0.5 * c + i, (0.75 * v * (1 - o) + 0.5 * c + i >= 0.5).double()),
-     "strictly"),
-    (ex.check_pseudo_gradient, lambda v: ((v - 0.5).abs() <= 0.5).double(), "the window is open"),
+     "exactly at the threshold"),
+    (ex.check_pseudo_gradient, lambda v: ((v - 0.5).abs() <= 0.5).double(), "right inside the window, wrong on its two edges"),
     (ex.check_bptt_step, lambda g_o, v, o, gvn, gcn: (((v - .5).abs() < .5).double() * g_o + .75 * (1 - o) * gvn, gvn + .5 * gcn),
-     "that is the printed eq. 9"),
-    (ex.check_gaussian_field, lambda s, mu, sigma: torch.exp(-((s - mu) / sigma) ** 2), "missing the factor 1/2"),
-    (ex.check_deterministic_encoder, None, "subtract 1 - eps"),
+     "the printed eq. 9.s"),
+    (ex.check_gaussian_field, lambda s, mu, sigma: torch.exp(-((s - mu) / sigma) ** 2), "every field is too narrow"),
+    (ex.check_deterministic_encoder, _hard_reset_encoder, "what is left of v after a spike is lost"),
     (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * (1 - d) * torch.maximum(q1, q2), "too high wherever the two target critics disagree"),
     (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * torch.minimum(q1, q2), r"wrong at the terminal transitions \(d = 1\) only: at \[1\]"),
-    (ex.check_target_action, lambda mu, n, s, c, lim: (mu + s * n).clamp(-lim, lim), "clip the noise itself"),
+    (ex.check_target_action, lambda mu, n, s, c, lim: (mu + s * n).clamp(-lim, lim), "the action moves further than c from mu_targ"),
     (ex.check_squashed_log_prob, lambda u, mu, ls: torch.distributions.Normal(mu, ls.exp()).log_prob(u).sum(-1),
-     "change of variables"),
+     "not of the squashed action"),
     (ex.check_gae, lambda r, v, nv, e, g, l: __import__("popsan_lite.rl.ppo", fromlist=["gae"]).gae(r, v, nv, torch.zeros_like(e), g, l)[0],
-     "must be cut"),
+     "depends on the next episode.s rewards"),
     (ex.check_conversion_factors, lambda ws, bs, ms, g: ([g * w / m for w, m in zip(ws, ms)], [g * b / m for b, m in zip(bs, ms)]),
      "the first layer's weights are right, the later ones are not"),
-    (ex.check_l2_separation, lambda e: float(torch.cdist(e, e).mean()), "not the zero self-distances"),
-    (ex.check_l2_separation, lambda e: float((torch.pdist(e) ** 2).mean()), "not its square"),
+    (ex.check_l2_separation, lambda e: float(torch.cdist(e, e).mean()), "zero distance to itself is counted as a pair"),
+    (ex.check_l2_separation, lambda e: float((torch.pdist(e) ** 2).mean()), "in squared units"),
     (ex.check_integer_decay, lambda x, d: (x * (4096 - d)) >> 12, "rounds down"),
-    (ex.check_weight_mapping, lambda W, b, v: (np.round(W * 850).astype(int), np.round(b * 850).astype(int), 425.0), "do not round"),
-    (ex.check_synaptic_ops, lambda s, W: int(s.sum() * W.shape[0]), "weight 0 sends nothing"),
-    (ex.check_kde_at, lambda p, x, h: float(np.mean(np.exp(-((p - x) ** 2).sum(1) / (2 * h * h)))), "normalise each"),
-    (ex.check_standard_error, lambda v: float(np.std(v) / np.sqrt(len(v))), "ddof = 1"),
-    (ex.check_standard_error, lambda v: float(np.std(v, ddof=1)), "sqrt"),
+    (ex.check_weight_mapping, lambda W, b, v: (np.round(W * 850).astype(int), np.round(b * 850).astype(int), 425.0), "it goes to the nearer integer, the chip does not"),
+    (ex.check_synaptic_ops, lambda s, W: int(s.sum() * W.shape[0]), "whose synapses all quantised to 0, is counted"),
+    (ex.check_kde_at, lambda p, x, h: float(np.mean(np.exp(-((p - x) ** 2).sum(1) / (2 * h * h)))), "does not integrate to 1"),
+    (ex.check_standard_error, lambda v: float(np.std(v) / np.sqrt(len(v))), "taken as if it were known"),
+    (ex.check_standard_error, lambda v: float(np.std(v, ddof=1)), "does not shrink as seeds are added"),
     (ex.check_soft_q_target, lambda r, d, q1, q2, lp, al, g: r + g * (1 - d) * torch.minimum(q1, q2), "that is TD3's target"),
     (ex.check_soft_q_target, lambda r, d, q1, q2, lp, al, g: r + g * (1 - d) * (torch.minimum(q1, q2) + al * lp),
      r"grows as the next action becomes \*more\* probable"),
@@ -163,9 +173,9 @@ TYPICAL_MISTAKES = [
      r"clipped_surrogate: it returned -?[0-9.]+, expected -?[0-9.]+ \(a minibatch of \d+, clip = 0\.\d+\)$"),
     (ex.check_clipped_surrogate, lambda lp, lo, A, c: -torch.min(torch.exp(lp - lo) * A, torch.exp(lp - lo).clamp(1 - c, 1 + c) * A),
      "must return one number"),
-    (ex.check_ratesan_probabilities, lambda s: torch.cat([(s / 3).clamp(0, 1), (-s / 3).clamp(0, 1)], 1), "interleave the pairs"),
+    (ex.check_ratesan_probabilities, lambda s: torch.cat([(s / 3).clamp(0, 1), (-s / 3).clamp(0, 1)], 1), "the right probabilities in the wrong columns"),
     (ex.check_ratesan_probabilities, lambda s: torch.stack([(s / 3).clamp(min=0), (-s / 3).clamp(min=0)], -1).flatten(1),
-     "clip s / 3 to"),
+     "a firing probability above 1"),
     (ex.check_ratesan_probabilities, lambda s: s.abs() / 3, r"must return \(B, 2 obs_dim\)"),
     (ex.check_population_decoder, lambda c, T, w, b: (c.view(c.shape[0], *w.shape) * w).sum(-1) + b, "the actions change with the timestep count T"),
     (ex.check_population_decoder, lambda c, T, w, b: ((c / T).view(c.shape[0], *w.shape) * w).sum(-1), "a silent population decodes to 0 whatever the bias says"),
@@ -197,15 +207,6 @@ TYPICAL_MISTAKES = [
 
 @pytest.mark.parametrize("check, wrong, message", TYPICAL_MISTAKES)
 def test_typical_mistakes_get_their_sentence(check, wrong, message):
-    if wrong is None:  # a hard-reset encoder
-        def wrong(A, T):
-            v, out = torch.zeros_like(A), []
-            for _ in range(T):
-                v = v + A
-                s = (v > 1 - 1e-3).double()
-                out.append(s)
-                v = v * (1 - s)
-            return torch.stack(out)
     with pytest.raises(ExerciseError, match=message):
         check(wrong)
 
@@ -246,7 +247,7 @@ def _sol(name):
     (ex.check_conversion_factors, lambda ws, bs, ms, g: _sol("07.conversion_factors")(ws, bs, ms, 1.0), "every weight is 1/g times too large"),
     (ex.check_standardise, lambda p, m: _sol("09.standardise")(p, 0.1), "min_scale is fixed at 0.1"),
     (ex.check_weight_mapping, lambda W, b, v: _sol("10.weight_mapping")(W, b, 0.5), "v_th is fixed at 0.5"),
-    (ex.check_kde_at, lambda p, x, h: _sol("09.kde_at")(p, x, 0.5), "the mean over points"),
+    (ex.check_kde_at, lambda p, x, h: _sol("09.kde_at")(p, x, 0.5), r"kde_at: at x = .* it returned [0-9.e-]+, expected [0-9.e-]+$"),
     (ex.check_population_decoder, lambda c, T, w, b: _sol("08.population_decoder")(c, 5, w, b), "is each action read from its own population"),
     (ex.check_firing_count, lambda cur, T: _sol("01.firing_count")(cur, 5), "the neuron spikes"),
     (ex.check_deterministic_encoder, lambda A, T: _sol("03.deterministic_encoder")(A, 5), "must return shape"),
@@ -286,16 +287,15 @@ def _dn_solution():
     return solution("13.dn_step")
 
 
-# the exercises whose prompts state a goal, not a formula (notebooks 04-12): their feedback names the symptom and
-# the case, never the formula or the fix, or it would hand over what the prompt leaves to the student
-GOAL_CHECKERS = {ex.check_td3_target, ex.check_soft_q_target, ex.check_clipped_surrogate, ex.check_conversion_factors,
-                 ex.check_population_decoder, ex.check_standardise, ex.check_integer_decay,
-                 ex.check_compartment_updates, ex.check_welch_t}
+# feedback names the symptom and the case, never the formula or the fix: for the exercises whose prompts state a
+# goal (notebooks 04-12) a formula in the feedback would hand over what the prompt leaves to the student
 FIX_WORDS = re.compile(r"\b(use|multiply|divide|subtract|add|take|clip the|floor|ddof)\b|min\(|max\(|sqrt|sign\(|>>")
 
 
-@pytest.mark.parametrize("check, wrong, message", [m for m in TYPICAL_MISTAKES if m[0] in GOAL_CHECKERS])
-def test_a_goal_exercise_feedback_names_the_symptom_never_the_fix(check, wrong, message):
+@pytest.mark.parametrize("check, wrong, message", TYPICAL_MISTAKES)
+def test_the_feedback_names_the_symptom_never_the_fix(check, wrong, message):
+    """Every typical mistake's feedback (the goal-stated exercises' first of all) says which case failed and how,
+    with no formula or instruction in it (issue 34: "names the symptom, never the fix")."""
     with pytest.raises(ExerciseError) as err:
         check(wrong)
     text = str(err.value)
@@ -372,7 +372,7 @@ def _short_window_encoder(A, T):  # right for T < 20, then drifts: a float32 acc
     (ex.check_clipped_surrogate, _fully_detached_surrogate, "no gradient flows from it to logp .was the ratio detached"),
     (ex.check_clipped_surrogate, _float_surrogate, "no gradient flows from it to logp"),
     (ex.check_pseudo_gradient, lambda v: (v - 0.5).abs() < 0.5, "floating-point tensor.*torch.bool tensor"),
-    (ex.check_weight_mapping, _weight_only_scale, r"the scale must fit the bias too, 255 / max\(\|W\|, \|b\|\)"),
+    (ex.check_weight_mapping, _weight_only_scale, "the biases no longer fit beside the weights"),
     (ex.check_deterministic_encoder, _short_window_encoder, "deterministic_encoder"),
     (ex.check_td3_target, lambda r, d, q1, q2, g: r + g * (1 - d) * (q1 + q2) / 2, "by half their gap"),
     (ex.check_target_action, lambda mu, n, s, c, lim: _sol("04.target_action")(mu, n, 0.2 * lim / lim, 0.5, lim),

@@ -172,14 +172,19 @@ def check_lif_step(fn, seed: int = 0) -> None:
                 raise ExerciseError(f"{what}: given {c.dtype} tensors of shape {tuple(c.shape)}, it returned {name} as "
                                     f"{kind}; the notebook's later cells (and the library) need every output in the "
                                     "inputs' dtype and shape, the spikes as 0.0 and 1.0")
+        inputs = {"c": c, "v": v, "o_prev": o_prev, "inp": inp}
         if not _close(gc, want_c):
-            raise ExerciseError(f"{what}: the current is wrong; c_t = d_c c_(t-1) + input, with d_c = {D_C}")
+            raise ExerciseError(f"{what}: the current is wrong: {_case(gc, want_c, inputs)} (Algorithm 1, line 9)")
         if not _close(gv, D_V * v + want_c) and not _close(gv, want_v):
-            raise ExerciseError(f"{what}: the voltage is wrong; v_t = d_v v_(t-1) (1 - o_(t-1)) + c_t, with d_v = {D_V}")
+            raise ExerciseError(f"{what}: the current is right, the voltage is not: {_case(gv, want_v, inputs)} "
+                                "(Algorithm 1, line 10)")
         if not _close(gv, want_v):
-            raise ExerciseError(f"{what}: the voltage ignores the reset; multiply the decayed voltage by (1 - o_(t-1))")
+            raise ExerciseError(f"{what}: the voltage is right where the neuron did not spike last step, wrong where it "
+                                f"did: {_case(gv, want_v, inputs)}")
         if not _close(go, want_o):
-            raise ExerciseError(f"{what}: the spikes are wrong; o_t = 1 exactly when v_t > V_th = {V_TH} (strictly)")
+            raise ExerciseError(f"{what}: current and voltage are right, the spikes are not: "
+                                f"{_case(go, want_o, {'new v': want_v})}" + (" (a voltage exactly at the threshold)"
+                                                                             if case == 0 else ""))
     _ok(what)
 
 
@@ -213,8 +218,8 @@ def check_pseudo_gradient(fn, seed: int = 0) -> None:
                             f"BPTT; it returned {kind} (convert the comparison, e.g. .to(v.dtype))")
     if not _close(got, want):
         at_edges = _close(torch.as_tensor(got, dtype=torch.float64)[[2, 8]], torch.ones(2))
-        raise ExerciseError(f"{what}: the window is open, |v - V_th| < a: z must be 0 at v = 0 and v = 1"
-                            if at_edges else f"{what}: z(v) must be 1 inside |v - V_th| < a = {WINDOW} and 0 outside")
+        raise ExerciseError(f"{what}: right inside the window, wrong on its two edges: {_case(got, want, {'v': v})}"
+                            if at_edges else f"{what}: wrong {_case(got, want, {'v': v})}")
     _ok(what)
 
 
@@ -232,12 +237,14 @@ def check_bptt_step(fn, seed: int = 0) -> None:
         want_gv = z * g_o + D_V * (1 - o) * g_v_next
         want_gc = want_gv + D_C * g_c_next
         gv, gc = _call(fn, g_o, v, o, g_v_next, g_c_next, what=what, returns="(g_v, g_c)")
+        inputs = {"g_o": g_o, "v": v, "o": o, "g_v_next": g_v_next, "g_c_next": g_c_next}
         if not _close(gv, want_gv):
-            raise ExerciseError(f"{what}: g_v is wrong; g_v_t = z(v_t) g_o_t + d_v (1 - o_t) g_v_(t+1)")
+            raise ExerciseError(f"{what}: g_v is wrong: {_case(gv, want_gv, inputs)}")
         if _close(gc, g_v_next + D_C * g_c_next) and not _close(gc, want_gc):
-            raise ExerciseError(f"{what}: that is the printed eq. 9; c_t enters v_t, so g_c_t = g_v_t + d_c g_c_(t+1)")
+            raise ExerciseError(f"{what}: g_v is right; g_c is the printed eq. 9's, which autograd disagrees with: "
+                                f"{_case(gc, want_gc, inputs)}")
         if not _close(gc, want_gc):
-            raise ExerciseError(f"{what}: g_c is wrong; g_c_t = g_v_t + d_c g_c_(t+1)")
+            raise ExerciseError(f"{what}: g_v is right, g_c is not: {_case(gc, want_gc, inputs)}")
     _ok(what)
 
 
@@ -253,10 +260,13 @@ def check_gaussian_field(fn, seed: int = 0) -> None:
     got = _call(fn, s, mu, sigma, what=what)
     if _shape(got) != (B, N, P):
         raise ExerciseError(f"{what} must return shape (batch, obs_dim, pop) = {(B, N, P)}, got {_shape(got)}")
+    grid = torch.broadcast_to(s, (B, N, P))
     if _close(got, torch.exp(-((s - mu) / sigma) ** 2)):
-        raise ExerciseError(f"{what}: missing the factor 1/2 in the exponent of eq. 1")
+        raise ExerciseError(f"{what}: every field is too narrow, its response falling off too fast away from its centre: "
+                            f"{_case(got, want, {'s': grid, 'mu': mu.expand(B, N, P), 'sigma': sigma.expand(B, N, P)})}")
     if not _close(got, want):
-        raise ExerciseError(f"{what}: A = exp(-1/2 ((s - mu) / sigma)^2), the Gaussian of paper eq. 1")
+        raise ExerciseError(f"{what}: wrong "
+                            f"{_case(got, want, {'s': grid, 'mu': mu.expand(B, N, P), 'sigma': sigma.expand(B, N, P)})}")
     _ok(what)
 
 
@@ -279,8 +289,13 @@ def check_deterministic_encoder(fn, seed: int = 0) -> None:
                 out.append(fire)
                 hard = hard * (1 - fire)
             if _close(got, torch.stack(out)):
-                raise ExerciseError(f"{what}: after a spike subtract 1 - eps (soft reset), do not zero v")
-            raise ExerciseError(f"{what}: v += A; spike when v > 1 - eps (eps = {EPS}); then v -= 1 - eps for the spikers")
+                raise ExerciseError(f"{what}: with T = {T}, some stimulations spike less often than they should: "
+                                    f"{_case(got.sum(0), want.sum(0), {'A': A})} spikes; what is left of v after a spike "
+                                    "is lost")
+            raise ExerciseError(f"{what}: with T = {T}, wrong spike counts: {_case(got.sum(0), want.sum(0), {'A': A})}"
+                                if not _close(got.sum(0), want.sum(0)) else
+                                f"{what}: with T = {T}, the right spike counts at the wrong steps: "
+                                f"{_case(got.T, want.T, {'A': A.view(-1, 1).expand(-1, T)})} (neuron, step)")
     _ok(what)
 
 
@@ -327,13 +342,15 @@ def check_target_action(fn, seed: int = 0) -> None:
         action = lambda sigma, c, limit: (mu + (sigma * noise).clamp(-c, c)).clamp(-limit, limit)  # noqa: B023 (used in this iteration only)
         want = action(sigma, c, limit)
         got = _call(fn, mu.clone(), noise.clone(), sigma, c, limit, what=what)
+        inputs = {"mu_targ": mu, "noise": noise, "sigma": sigma, "c": c, "limit": limit}
         if _close(got, (mu + sigma * noise).clamp(-limit, limit)) and not _close(got, want):
-            raise ExerciseError(f"{what}: clip the noise itself to [-c, c] before adding it")
+            raise ExerciseError(f"{what}: with a large noise draw the action moves further than c from mu_targ: "
+                                f"{_case(got, want, inputs)}")
         if _close(got, mu + (sigma * noise).clamp(-c, c)) and not _close(got, want):
-            raise ExerciseError(f"{what}: clip the target action to the action bounds [-limit, limit]")
+            raise ExerciseError(f"{what}: some target actions leave the action bounds: {_case(got, want, inputs)}")
         _hard_coded(what, got, action, {"sigma": sigma, "c": c, "limit": limit}, {"sigma": 0.2, "c": 0.5, "limit": 1.0})
         if not _close(got, want):
-            raise ExerciseError(f"{what}: a' = clip(mu_targ + clip(sigma * noise, -c, c), -limit, limit)")
+            raise ExerciseError(f"{what}: wrong {_case(got, want, inputs)}")
     _ok(what)
 
 
@@ -380,11 +397,12 @@ def check_squashed_log_prob(fn, seed: int = 0) -> None:
     want = (gauss - torch.log(1 - torch.tanh(u) ** 2)).sum(-1)
     got = _call(fn, u, mu, log_std, what=what)
     if _close(got, gauss.sum(-1)):
-        raise ExerciseError(f"{what}: add the change of variables: subtract sum_j log(1 - tanh(u_j)^2)")
+        raise ExerciseError(f"{what}: it is the log-density of u, not of the squashed action a = tanh(u): "
+                            f"{_case(got, want, {})}; it disagrees with torch.distributions' TanhTransform")
     if _shape(got) != (B,):
         raise ExerciseError(f"{what} must sum over the action dimension: shape (batch,) = ({B},)")
     if not _close(got, want, atol=1e-4):
-        raise ExerciseError(f"{what}: log N(u; mu, sigma) - sum_j log(1 - tanh(u_j)^2), summed over actions")
+        raise ExerciseError(f"{what}: wrong for a batch of {B} with {A} action dimensions: {_case(got, want, {}, atol=1e-4)}")
     _ok(what)
 
 
@@ -471,21 +489,24 @@ def check_gae(fn, seed: int = 0) -> None:
         if _shape(got) != (steps, envs):
             raise ExerciseError(f"{what} must return the advantages, shape (steps, envs) = {(steps, envs)}, got {_shape(got)}")
         if _close(got, adv(gamma, lam, cut=torch.zeros_like(ended)), atol=1e-5):
-            raise ExerciseError(f"{what}: the advantage chain must be cut where an episode ended: (1 - ended_t)")
+            raise ExerciseError(f"{what}: the advantage of a step just before an episode ended depends on the next "
+                                f"episode's rewards: {_case(got, adv(gamma, lam), {'ended': ended}, atol=1e-5)} "
+                                "(step, environment)")
         if _close(got, adv(gamma, lam, nv=next_val * (1 - ended)), atol=1e-5):
             raise ExerciseError(f"{what}: a truncated episode did not end in a terminal state: its step bootstraps from "
                                 "next_val (V of the final observation, already 0 at terminal steps); do not multiply "
                                 "next_val by (1 - ended)")
         if _close(got, adv(gamma, lam, cut=torch.zeros_like(ended), nv=next_val * (1 - ended)), atol=1e-5):
-            raise ExerciseError(f"{what}: the bootstrap and the cut are mixed up: next_val enters every delta as it is; "
-                                "(1 - ended_t) multiplies gamma lam A_(t+1)")
+            raise ExerciseError(f"{what}: wrong around every episode end: a truncated step is treated as terminal, and "
+                                "the advantages run on into the next episode: "
+                                f"{_case(got, adv(gamma, lam), {'ended': ended}, atol=1e-5)} (step, environment)")
         for name, usual in (("gamma", 0.99), ("lam", 0.95)):
             params = {"gamma": gamma, "lam": lam}
             if _close(got, adv(**{**params, name: usual}), atol=1e-5):
                 raise ExerciseError(f"{what}: {name} is fixed at {usual} in your function; use the argument {name}")
         if not _close(got, adv(gamma, lam), atol=1e-5):
-            raise ExerciseError(f"{what}: delta_t = r_t + gamma next_val_t - val_t; "
-                                "A_t = delta_t + gamma lam (1 - ended_t) A_(t+1), from the last step back")
+            raise ExerciseError(f"{what}: wrong with gamma = {gamma:.3f}, lam = {lam:.3f}: "
+                                f"{_case(got, adv(gamma, lam), {'ended': ended}, atol=1e-5)} (step, environment)")
     _ok(what)
 
 
@@ -621,11 +642,13 @@ def check_ratesan_probabilities(fn, seed: int = 0) -> None:
         raise ExerciseError(f"{what} must return (B, 2 obs_dim) = {(B, 2 * N)}: one positive and one negative neuron per dimension")
     x = (s / 3).clamp(-1, 1)
     if _close(got, torch.cat([x.clamp(min=0), (-x).clamp(min=0)], dim=1)):
-        raise ExerciseError(f"{what}: interleave the pairs, [pos_0, neg_0, pos_1, neg_1, ...], not all positives first")
+        raise ExerciseError(f"{what}: the right probabilities in the wrong columns: {_case(got, want, {})}; RateSAN's "
+                            "input layer reads each dimension's two neurons side by side")
     if _close(got, torch.stack([(s / 3).clamp(min=0), (-s / 3).clamp(min=0)], -1).flatten(1)):
-        raise ExerciseError(f"{what}: clip s / 3 to [-1, 1] first: a probability cannot exceed 1")
+        raise ExerciseError(f"{what}: for s[0, 0] = 4 it returned a probability of {float(torch.as_tensor(got)[0, 0]):.4g}: "
+                            "a firing probability above 1")
     if not _close(got, want):
-        raise ExerciseError(f"{what}: p_(2i) = max(s_i / 3, 0), p_(2i+1) = max(-s_i / 3, 0), with s / 3 clipped to [-1, 1]")
+        raise ExerciseError(f"{what}: wrong {_case(got, want, {'s': s.repeat_interleave(2, dim=1)})}")
     _ok(what)
 
 
@@ -680,15 +703,15 @@ def check_l2_separation(fn, seed: int = 0) -> None:
     want = float(torch.pdist(x).mean())
     got = float(_call(fn, x.clone(), what=what))
     close = lambda value: abs(got - value) < 1e-9
+    shown = f"{n} encodings of {dim} rates: it returned {got:.6g}, expected {want:.6g}"
     if close(float(torch.cdist(x, x).mean())):
-        raise ExerciseError(f"{what}: average over pairs of different observations only (i < j), not the zero self-distances")
+        raise ExerciseError(f"{what}: {shown}, too low: each encoding's zero distance to itself is counted as a pair")
     if close(float((torch.pdist(x) ** 2).mean())) and not close(want):
-        raise ExerciseError(f"{what}: use the L2 distance itself, not its square")
+        raise ExerciseError(f"{what}: {shown}; it is in squared units (doubling every rate would quadruple it)")
     if close(float(torch.pdist(x, p=1).mean())) and not close(want):
-        raise ExerciseError(f"{what}: that is the L1 (city-block) distance; the paper's separation is the L2 distance "
-                            "sqrt(sum_k (e_ik - e_jk)^2)")
+        raise ExerciseError(f"{what}: {shown}: that is the L1 (city-block) distance, not the paper's")
     if not close(want):
-        raise ExerciseError(f"{what}: the mean over all pairs i < j of ||e_i - e_j||_2")
+        raise ExerciseError(f"{what}: {shown}")
     _ok(what)
 
 
@@ -734,9 +757,11 @@ def check_kde_at(fn, seed: int = 0) -> None:
             want = float(np.mean(np.exp(-((pts - x) ** 2).sum(1) / (2 * h * h))) / (2 * np.pi * h * h))
             got = float(_call(fn, pts.copy(), x.copy(), h, what=what))
             if np.isclose(got, want * 2 * np.pi * h * h, rtol=1e-7, atol=0) and not np.isclose(got, want, rtol=1e-7, atol=0):
-                raise ExerciseError(f"{what}: normalise each 2-D Gaussian kernel by 1 / (2 pi h^2)")
+                raise ExerciseError(f"{what}: at x = {np.round(x, 3).tolist()}, h = {h:.3f} it returned {got:.6g}, "
+                                    f"expected {want:.6g}: the density does not integrate to 1 (scikit-learn's does)")
             if not np.isclose(got, want, rtol=1e-7, atol=1e-300):
-                raise ExerciseError(f"{what}: the mean over points of exp(-|x - p|^2 / (2 h^2)) / (2 pi h^2)")
+                raise ExerciseError(f"{what}: at x = {np.round(x, 3).tolist()}, h = {h:.3f} on {len(pts)} points it "
+                                    f"returned {got:.6g}, expected {want:.6g}")
     _ok(what)
 
 
@@ -779,12 +804,14 @@ def check_standard_error(fn, seed: int = 0) -> None:
         want = float(v.std(ddof=1) / np.sqrt(n))
         got = float(_call(fn, list(v), what=what))
         close = lambda value: abs(got - value) < 1e-9 * max(1.0, abs(value))  # noqa: B023 (used in this iteration only)
+        shown = f"{n} seeds: it returned {got:.6g}, expected {want:.6g}"
         if close(float(v.std(ddof=0) / np.sqrt(n))):
-            raise ExerciseError(f"{what}: use the sample standard deviation (ddof = 1) for a handful of seeds")
+            raise ExerciseError(f"{what}: {shown}, too small, most of all at 2 or 3 seeds: the spread of a handful of "
+                                "seeds is taken as if it were known")
         if close(float(v.std(ddof=1))):
-            raise ExerciseError(f"{what}: divide the standard deviation by sqrt(number of seeds)")
+            raise ExerciseError(f"{what}: {shown}: it does not shrink as seeds are added")
         if not close(want):
-            raise ExerciseError(f"{what}: std(values, ddof=1) / sqrt(len(values))")
+            raise ExerciseError(f"{what}: {shown}")
     _ok(what)
 
 
@@ -852,16 +879,24 @@ def check_weight_mapping(fn, seed: int = 0) -> None:
         w_only = 255 / np.abs(W).max()
         if (Wq.shape == want.weight.shape and np.array_equal(Wq, np.trunc(np.clip(W * w_only, -255, 255)))
                 and not np.array_equal(Wq, want.weight)):
-            raise ExerciseError(f"{what}: the scale must fit the bias too, 255 / max(|W|, |b|): here the largest bias "
-                                f"{np.abs(b).max():.3g} exceeds the largest weight {np.abs(W).max():.3g}")
+            raise ExerciseError(f"{what}: a layer whose largest bias ({np.abs(b).max():.3g}) exceeds its largest weight "
+                                f"({np.abs(W).max():.3g}) is mapped wrong: W_q reaches {int(np.abs(Wq).max())} where the "
+                                f"chip's reaches {int(np.abs(want.weight).max())}, so the biases no longer fit beside the "
+                                "weights in 8 bits")
         if np.array_equal(Wq, np.round(W * want.scale)) and not np.array_equal(Wq, want.weight):
-            raise ExerciseError(f"{what}: truncate toward zero (np.trunc), do not round: -127.5 becomes -127")
+            i = tuple(np.argwhere(Wq != want.weight)[0])
+            raise ExerciseError(f"{what}: a weight of {W[i]:.4g} (scaled: {W[i] * want.scale:.4g}) became {int(Wq[i])}, "
+                                f"the chip's {int(want.weight[i])}: it goes to the nearer integer, the chip does not")
         if not np.array_equal(Wq, want.weight) or not np.array_equal(bq, want.bias):
-            raise ExerciseError(f"{what}: scale = 255 / max(|W|, |b|); W_q = trunc(clip(W scale, -255, 255)), b_q likewise")
+            got_, want_ = (Wq, want.weight) if not np.array_equal(Wq, want.weight) else (bq, want.bias)
+            name = "W_q" if got_ is Wq else "b_q"
+            raise ExerciseError(f"{what}: {name} is wrong: {_case(got_, want_, {})} (the layer's largest |W| is "
+                                f"{np.abs(W).max():.4g}, largest |b| {np.abs(b).max():.4g})")
         if float(thr) == float(np.trunc(0.5 * want.scale)) and v_th != 0.5:
             raise ExerciseError(f"{what}: v_th is fixed at 0.5 in your function; use the argument v_th")
         if float(thr) != want.threshold:
-            raise ExerciseError(f"{what}: the threshold is trunc(V_th scale) = {int(want.threshold)} here")
+            raise ExerciseError(f"{what}: W_q and b_q are right; the threshold is {float(thr):g}, expected "
+                                f"{int(want.threshold)} (v_th = {v_th:.4g})")
     _ok(what)
 
 
@@ -879,9 +914,10 @@ def check_synaptic_ops(fn, seed: int = 0) -> None:
     want = int(spikes.sum(0) @ np.count_nonzero(W, axis=0))
     got = _call(fn, spikes.copy(), W.copy(), what=what)
     if int(got) == int(spikes.sum() * W.shape[0]) and int(got) != want:
-        raise ExerciseError(f"{what}: a synapse of weight 0 sends nothing: count only the non-zero weights each spike reaches")
+        raise ExerciseError(f"{what}: {T} steps, {n_in} inputs, {n_out} outputs: it returned {int(got)}, expected {want}; "
+                            "input 0, whose synapses all quantised to 0, is counted as if it reached every output")
     if int(got) != want:
-        raise ExerciseError(f"{what}: sum over spikes of the number of non-zero weights in that input's column")
+        raise ExerciseError(f"{what}: {T} steps, {n_in} inputs, {n_out} outputs: it returned {int(got)}, expected {want}")
     _ok(what)
 
 
