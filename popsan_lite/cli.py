@@ -401,10 +401,15 @@ def _grade(p, argv):
     p.add_argument("--no-sandbox", action="store_true",
                    help="run submissions without bubblewrap (still in their own process, with its limits): only "
                         "on a machine or container meant for running untrusted code")
+    p.add_argument("--workers", type=int, default=None,
+                   help="students graded at once, each in a process of its own (default: one per core, at most 8)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     def run(args):
-        from .course.grading import format_table, grade_folder
-        result = grade_folder(args.submissions, args.seed, args.out, args.timeout, sandbox=not args.no_sandbox)
+        from .course.grading import default_workers, format_table, grade_folder
+        workers = default_workers() if args.workers is None else args.workers
+        result = grade_folder(args.submissions, args.seed, args.out, args.timeout, sandbox=not args.no_sandbox,
+                              workers=workers, progress=not args.quiet)
         print(format_table(result))
         print(f"grades: {result['grades']}\nfeedback: {result['feedback']}")
     return run

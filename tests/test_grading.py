@@ -40,6 +40,20 @@ def graded(tmp_path_factory):
     return root, grade_folder(root, seed=4242, out=root / "out", sandbox=SANDBOX)
 
 
+def test_parallel_workers_grade_exactly_as_one_does(graded, tmp_path):
+    """Two worker processes, one student each at a time: the same marks, feedback and files as one grader. The
+    first grading's --out folder, inside the submissions folder, is not graded as a student the second time."""
+    root, one = graded
+    two = grade_folder(root, seed=4242, out=root / "out", sandbox=SANDBOX, workers=2)
+    assert sorted(two["students"]) == ["blank", "partial", "right"]
+    (tmp_path / "grades.csv").write_text((root / "out" / "grades.csv").read_text())
+    (tmp_path / "feedback.csv").write_text((root / "out" / "feedback.csv").read_text())
+    grade_folder(root, seed=4242, out=root / "out", sandbox=SANDBOX, workers=1)  # the files both wrote: the same
+    assert two["students"] == one["students"] and two["notes"] == one["notes"]
+    assert (tmp_path / "grades.csv").read_text() == (root / "out" / "grades.csv").read_text()
+    assert (tmp_path / "feedback.csv").read_text() == (root / "out" / "feedback.csv").read_text()
+
+
 def test_blank_scores_zero_right_scores_full_marks(graded):
     root, result = graded
     assert result["exercises"] == ["01.firing_count", "01.lif_step", "04.polyak_average", "04.target_action",
@@ -85,6 +99,8 @@ def test_the_grade_command_says_what_is_wrong_in_one_sentence(tmp_path, read_onl
                            "--timeout must be a positive number of seconds per exercise, got nan"),
                           (["grade", str(tmp_path / "class"), "--seed", "1", "--out", str(read_only_dir)],
                            "grade --out"),
+                          (["grade", str(tmp_path / "class"), "--seed", "1", "--workers", "0"],
+                           "--workers must be a whole number of parallel graders, 1 or more, got 0"),
                           ):
         proc = subprocess.run([sys.executable, "-m", "popsan_lite", *args], capture_output=True, text=True)
         assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, (args, proc.stderr)

@@ -20,6 +20,7 @@ import ast
 import io
 import json
 import math
+import os
 import re
 import subprocess
 import time
@@ -242,12 +243,33 @@ def course_exercises(name: str) -> list[str]:
         return []
 
 
-def check_grading_options(seed, timeout) -> None:
-    """``--seed`` and ``--timeout``, checked before any submission runs: a correct submission must never
-    score 0 because of the lecturer's typo."""
+def check_grading_options(seed, timeout, workers: int = 1) -> None:
+    """``--seed``, ``--timeout`` and ``--workers``, checked before any submission runs: a correct
+    submission must never score 0 because of the lecturer's typo."""
     check_seed(seed)
     if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not math.isfinite(timeout) or timeout <= 0:
         raise GradingError(f"--timeout must be a positive number of seconds per exercise, got {timeout!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise GradingError(f"--workers must be a whole number of parallel graders, 1 or more, got {workers!r}")
+
+
+def _grade_student(student: Path, seed: int, timeout: float, sandbox: bool, limits) -> tuple[str, dict, list]:
+    """One student's notebooks, graded (in a worker process when there are several workers)."""
+    marks, notes = {}, []
+    submitted = sorted(student.glob("*.ipynb"))
+    if not submitted:
+        notes.append(f"no notebook (*.ipynb) in {student.name}/")
+    for nb_path in submitted:
+        got = grade_notebook(nb_path, seed, timeout, sandbox, limits)
+        if UNREADABLE in got:
+            notes.append(got.pop(UNREADABLE)[1])
+        marks.update(got)
+    return student.name, marks, notes
+
+
+def default_workers() -> int:
+    """One grader per core, at most 8: each submission's process is single-threaded."""
+    return max(1, min(8, os.cpu_count() or 1))
 
 
 def check_sandbox(sandbox: bool) -> None:
@@ -267,7 +289,7 @@ def check_sandbox(sandbox: bool) -> None:
 
 
 def grade_folder(folder, seed: int, out: Path | None = None, timeout: float = TIMEOUT, sandbox: bool = True,
-                 limits: Limits | None = None) -> dict:
+                 limits: Limits | None = None, workers: int = 1, progress: bool = False) -> dict:
     """Grade ``folder/<student>/*.ipynb`` (one folder per student, as nbgrader's ``submitted/``).
 
     Writes ``grades.csv`` (one row per student: a point per exercise and the total) and
@@ -275,29 +297,45 @@ def grade_folder(folder, seed: int, out: Path | None = None, timeout: float = TI
     read, or a folder with no notebook, is a row of its own) into ``out`` (default: ``folder``) and
     returns {"exercises", "students": {student: {exercise: (points, feedback)}}, "notes"}. The
     options, the output folder and the sandbox (``sandbox=False``: no bubblewrap, see
-    ``course/sandbox.py``) are checked before anything runs.
+    ``course/sandbox.py``) are checked before anything runs. ``workers`` students are graded at once,
+    each in a worker process of its own (the grades do not depend on how many); ``progress`` shows a
+    bar with the estimated time left (tqdm).
     """
-    check_grading_options(seed, timeout)
+    check_grading_options(seed, timeout, workers)
     folder = Path(folder)
     if not folder.is_dir():
         raise GradingError(f"{folder} is not a folder; pass the folder that holds one folder of notebooks per student")
-    students = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+    out_given = Path(out if out is not None else folder).resolve()
+    # the output folder, where it lies among the student folders (a rerun's --out), is not a student
+    students = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")
+                      and p.resolve() != out_given)
     if not students:
         raise GradingError(f"{folder} holds no student folders; put each student's notebooks in {folder}/<student>/")
     out = writable_dir(out if out is not None else folder, "grade --out")
     check_sandbox(sandbox)
+    from tqdm.auto import tqdm
+
     grades, notes = {}, {}
-    for student in students:
-        marks, notes[student.name] = {}, []
-        submitted = sorted(student.glob("*.ipynb"))
-        if not submitted:
-            notes[student.name].append(f"no notebook (*.ipynb) in {student.name}/")
-        for nb_path in submitted:
-            got = grade_notebook(nb_path, seed, timeout, sandbox, limits)
-            if UNREADABLE in got:
-                notes[student.name].append(got.pop(UNREADABLE)[1])
-            marks.update(got)
-        grades[student.name] = marks
+    bar = tqdm(total=len(students), unit="student", desc=f"grading ({workers} worker{'s' * (workers > 1)})",
+               disable=not progress)
+    with bar:
+        if workers == 1:
+            done = (_grade_student(st, seed, timeout, sandbox, limits) for st in students)
+            for name, marks, found in done:
+                grades[name], notes[name] = marks, found
+                bar.update()
+        else:
+            import concurrent.futures
+            import multiprocessing
+            with concurrent.futures.ProcessPoolExecutor(min(workers, len(students)),
+                                                        mp_context=multiprocessing.get_context("spawn")) as pool:
+                futures = [pool.submit(_grade_student, st, seed, timeout, sandbox, limits) for st in students]
+                for future in concurrent.futures.as_completed(futures):
+                    name, marks, found = future.result()
+                    grades[name], notes[name] = marks, found
+                    bar.update()
+    grades = {name: grades[name] for name in sorted(grades)}
+    notes = {name: notes[name] for name in sorted(notes)}
     exercises = sorted({name for marks in grades.values() for name in marks})
     for marks in grades.values():
         for name in exercises:
