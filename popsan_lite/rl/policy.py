@@ -10,8 +10,10 @@ action.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -26,6 +28,14 @@ from .runs import RunFolder
 from .spec import ACTOR_KINDS, actor_kind, actors_that, algorithm
 
 POLICIES = tuple(POLICY_FILES)  # "best", "final"
+
+
+class SpikingActor(NamedTuple):
+    """What ``Policy.popsan()`` returns: the run's spiking network and ``post``, the map from its
+    decoded output to the action (a tuple, so ``net, post = policy.popsan()`` reads as before)."""
+
+    net: torch.nn.Module
+    post: Callable
 
 
 @dataclass
@@ -75,9 +85,9 @@ class Policy:
         finally:
             env.close()
 
-    def popsan(self, command: str = "this command"):
-        """(PopSAN, post): the run's spiking network and the map from its output to the action
-        (identity for TD3, DDPG and PPO; ``limit * tanh`` for SAC, whose PopSAN gives the mean)."""
+    def popsan(self, command: str = "this command") -> SpikingActor:
+        """``SpikingActor(net, post)``: the run's spiking network and the map from its output to the
+        action (identity for TD3, DDPG and PPO; ``limit * tanh`` for SAC, whose PopSAN gives the mean)."""
         kind = actor_kind(self.cfg.actor)
         if not kind.deploys:
             titles = " or ".join(k.title for k in ACTOR_KINDS.values() if k.deploys)
@@ -87,8 +97,8 @@ class Policy:
         net = self.agent.spiking_net()
         if algorithm(self.cfg.algo).actor_output == "none":  # the network gives the Gaussian mean (SAC)
             limit = self.spec.act_limit
-            return net, lambda a: limit * np.tanh(a)
-        return net, lambda a: a
+            return SpikingActor(net, lambda a: limit * np.tanh(a))
+        return SpikingActor(net, lambda a: a)
 
     def describe(self) -> dict:
         """Which policy a result used, for its JSON."""
