@@ -222,7 +222,7 @@ def test_a_notebook_with_one_exercise_costs_its_files_a_registry_line_and_a_mani
     shutil.copytree(REPO / "popsan_lite", root / "popsan_lite", ignore=shutil.ignore_patterns("__pycache__"))
     course = tmp_path / "course"
     shutil.copytree(REPO / "notebooks", course, ignore=shutil.ignore_patterns(
-        "_build", "checkpoints", "results", "figures", "site", "instructor", "reference"))
+        "_build", "checkpoints", "results", "figures", "site", "reference"))
     (root / "popsan_lite" / "course" / "toy_checks.py").write_text(TOY_CHECK)
     with open(root / "popsan_lite" / "course" / "exercises.py", "a") as f:
         f.write('from .toy_checks import check_double; CHECKERS["14.double"] = check_double  # noqa: E402\n')

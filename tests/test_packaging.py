@@ -104,6 +104,24 @@ def test_notebooks_command_copies_them_and_refuses_to_overwrite(tmp_path, capsys
     assert "is a file, not a folder" in capsys.readouterr().err
 
 
+def test_a_student_page_missing_from_the_notebooks_is_named(monkeypatch, tmp_path):
+    import shutil
+
+    from popsan_lite.course import paths
+    src = tmp_path / "nb"
+    src.mkdir()
+    for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"):
+        shutil.copy(p, src / p.name)
+    shutil.copy(ROOT / "notebooks" / "course.md", src / "course.md")
+    (src / "instructor").mkdir()
+    for name in paths.STUDENT_PAGES[:-1]:
+        shutil.copy(ROOT / "notebooks" / "instructor" / f"{name}.md", src / "instructor" / f"{name}.md")
+    monkeypatch.setattr(paths, "NOTEBOOKS", src)
+    with pytest.raises(UsageError, match=f"instructor/{paths.STUDENT_PAGES[-1]}.md is missing at {src}"):
+        paths.copy_notebooks(tmp_path / "dest")
+    assert not (tmp_path / "dest").exists()
+
+
 def test_the_reference_solutions_missing_is_one_sentence(monkeypatch, tmp_path):
     from popsan_lite.course import exercises, paths
     monkeypatch.setattr(paths, "SOLUTIONS", tmp_path)

@@ -66,8 +66,10 @@ def copy_notebooks(dest, force: bool = False) -> str:
     notebooks = sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
     pages = [NOTEBOOKS / "course.md"] + [NOTEBOOKS / "instructor" / f"{name}.md" for name in STUDENT_PAGES]
     sources = notebooks + pages
-    if not notebooks or not all(p.is_file() for p in pages):
-        raise UsageError(f"no notebooks were found at {NOTEBOOKS} (through {where_from()}); set {ENV} to a copy of "
+    missing = [p.relative_to(NOTEBOOKS).as_posix() for p in pages if not p.is_file()]
+    if not notebooks or missing:
+        what = "no notebooks were found" if not notebooks else f"{', '.join(missing)} is missing"
+        raise UsageError(f"{what} at {NOTEBOOKS} (through {where_from()}); set {ENV} to a copy of "
                          f"the repository's notebooks/ folder, or reinstall the package")
     if dest.exists() and not dest.is_dir():
         raise UsageError(f"{dest} is a file, not a folder; name a folder to copy the notebooks into")
