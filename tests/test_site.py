@@ -146,10 +146,11 @@ def test_every_page_in_a_real_browser(site, browser):
               typeset: document.querySelectorAll('.MathJax, .MathJax_Display, .MathJax_CHTML').length,
               raw_tex: [...document.querySelectorAll('.MathJax_Error, .MathJax_Preview')].filter(e => e.textContent.trim()).length,
               links: [...document.querySelectorAll('a[href]')].map(a => a.href),
-              // hints: collapsed blocks inside an exercise's box, their titles visible, their text not
-              hints: [...document.querySelectorAll('details')].map(d => [
-                d.closest('.admonition') !== null, d.open, d.querySelector('summary').offsetHeight > 0,
-                [...d.children].filter(e => e.tagName !== 'SUMMARY').every(e => e.offsetHeight === 0)]),
+              // hints: collapsed blocks inside an exercise's box (div.admonition; myst-nb's folded cells are
+              // details elements of their own, not inside one), their titles visible, their text not
+              hints: [...document.querySelectorAll('div.admonition details')].map(d => [
+                true, d.open, d.querySelector('summary').checkVisibility(),
+                [...d.children].filter(e => e.tagName !== 'SUMMARY').every(e => !e.checkVisibility())]),
               // what scrolls sideways in a laptop-width window: the page, or a code block, output, table or figure
               page_width: [document.documentElement.scrollWidth, document.documentElement.clientWidth],
               sideways: [...document.querySelectorAll('pre, div.cell_output, div.highlight, table, img, div.math')]
