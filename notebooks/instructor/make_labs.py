@@ -11,6 +11,8 @@ import re
 import tomllib
 from pathlib import Path
 
+from popsan_lite.course import manifest
+
 HERE = Path(__file__).resolve().parent
 NOTEBOOKS = HERE.parent
 
@@ -29,22 +31,14 @@ def reading_minutes(num: str) -> int:
     return int(found.group(1))
 
 
-def course() -> list[dict]:
-    """The course manifest's entries (``notebooks/course.toml``): which week teaches each notebook, and how."""
-    return tomllib.loads((NOTEBOOKS / "course.toml").read_text())["notebook"]
-
-
-def exercises(num: str) -> int:
-    return next(len(nb["exercises"]) for nb in course() if nb["number"] == num)
-
-
 def plan() -> dict:
     """Each week's lab as rows of (what, minutes), its total, and its homework."""
     spec = tomllib.loads((HERE / "lab_plan.toml").read_text())
-    for w in spec["week"]:  # the week's notebooks, from the manifest
-        w["lab"] = [nb["number"] for nb in course() if nb["week"] == w["week"] and nb["taught"] == "lab"]
-        w["homework_notebooks"] = [nb["number"] for nb in course() if nb["week"] == w["week"]
-                                   and nb["taught"] == "homework"]
+    course = manifest.load(NOTEBOOKS)  # which week teaches each notebook, and how; its exercises
+    n_exercises = {nb.number: len(nb.exercises) for nb in course}
+    for w in spec["week"]:
+        w["lab"] = [nb.number for nb in course if nb.week == w["week"] and nb.taught == "lab"]
+        w["homework_notebooks"] = [nb.number for nb in course if nb.week == w["week"] and nb.taught == "homework"]
     timing = json.loads((HERE / "lab_times.json").read_text())
     measured = timing["seconds_to_run"]
     weeks = []
@@ -53,9 +47,9 @@ def plan() -> dict:
         for num in w["lab"]:
             run = math.ceil(measured[notebook(num).name] / 60)
             read = reading_minutes(num) - pre.get(num, 0)
-            ex = exercises(num) * spec["exercise_minutes"]
+            ex = n_exercises[num] * spec["exercise_minutes"]
             rows.append((f"notebook {num}: read {read} min" + (f" (and {pre[num]} min before the lab)" if num in pre else "")
-                         + f", run {run} min (measured), {exercises(num)} exercises {ex} min", read + run + ex))
+                         + f", run {run} min (measured), {n_exercises[num]} exercises {ex} min", read + run + ex))
         rows += [(what, minutes) for what, minutes in w.get("extra", {}).items()]
         rows.append(("wrap-up: the Think! questions set as homework", spec["wrap_up_minutes"]))
         weeks.append({"week": w["week"], "lab": w["lab"], "rows": rows, "total": sum(m for _, m in rows),

@@ -17,9 +17,12 @@ solution in place of the student's function.
 from __future__ import annotations
 
 import ast
+import concurrent.futures
+import contextlib
 import io
 import json
 import math
+import multiprocessing
 import os
 import re
 import subprocess
@@ -305,35 +308,30 @@ def grade_folder(folder, seed: int, out: Path | None = None, timeout: float = TI
     folder = Path(folder)
     if not folder.is_dir():
         raise GradingError(f"{folder} is not a folder; pass the folder that holds one folder of notebooks per student")
-    out_given = Path(out if out is not None else folder).resolve()
+    out = Path(out if out is not None else folder)
     # the output folder, where it lies among the student folders (a rerun's --out), is not a student
     students = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")
-                      and p.resolve() != out_given)
+                      and p.resolve() != out.resolve())
     if not students:
         raise GradingError(f"{folder} holds no student folders; put each student's notebooks in {folder}/<student>/")
-    out = writable_dir(out if out is not None else folder, "grade --out")
+    out = writable_dir(out, "grade --out")
     check_sandbox(sandbox)
     from tqdm.auto import tqdm
 
     grades, notes = {}, {}
     bar = tqdm(total=len(students), unit="student", desc=f"grading ({workers} worker{'s' * (workers > 1)})",
                disable=not progress)
-    with bar:
+    with bar, contextlib.ExitStack() as stack:
         if workers == 1:
             done = (_grade_student(st, seed, timeout, sandbox, limits) for st in students)
-            for name, marks, found in done:
-                grades[name], notes[name] = marks, found
-                bar.update()
         else:
-            import concurrent.futures
-            import multiprocessing
-            with concurrent.futures.ProcessPoolExecutor(min(workers, len(students)),
-                                                        mp_context=multiprocessing.get_context("spawn")) as pool:
-                futures = [pool.submit(_grade_student, st, seed, timeout, sandbox, limits) for st in students]
-                for future in concurrent.futures.as_completed(futures):
-                    name, marks, found = future.result()
-                    grades[name], notes[name] = marks, found
-                    bar.update()
+            pool = stack.enter_context(concurrent.futures.ProcessPoolExecutor(
+                min(workers, len(students)), mp_context=multiprocessing.get_context("spawn")))
+            futures = [pool.submit(_grade_student, st, seed, timeout, sandbox, limits) for st in students]
+            done = (f.result() for f in concurrent.futures.as_completed(futures))
+        for name, marks, found in done:
+            grades[name], notes[name] = marks, found
+            bar.update()
     grades = {name: grades[name] for name in sorted(grades)}
     notes = {name: notes[name] for name in sorted(notes)}
     exercises = sorted({name for marks in grades.values() for name in marks})

@@ -50,9 +50,9 @@ def named_rows(rows) -> list[dict]:
 
 
 def write_progress(path: Path, rows: list[dict]) -> None:
-    """``progress.csv``: ``PROGRESS_FIELDS`` first, then every further statistic the rows hold (a row
-    of an older run that lacks one leaves its cell empty)."""
-    rows = named_rows(rows)
+    """``progress.csv`` from named rows (``progress_row``; a checkpoint's older list rows go through
+    ``named_rows`` when it loads): ``PROGRESS_FIELDS`` first, then every further statistic the rows
+    hold (a row of an older run that lacks one leaves its cell empty)."""
     fields = PROGRESS_FIELDS + [k for k in dict.fromkeys(k for r in rows for k in r) if k not in PROGRESS_FIELDS]
     fmt = {k: _FORMATS.get(k, "{:.4f}") for k in fields}
     atomic_write_csv(path, fields, ([fmt[k].format(int(r[k]) if fmt[k] == "{:d}" else float(r[k])) if k in r else ""
@@ -103,7 +103,6 @@ def plot_curve(path: Path, rows: list[dict], title: str) -> None:
     notebook's inline figures, say) is left alone."""
     from matplotlib.figure import Figure
 
-    rows = named_rows(rows)
     steps = np.array([r["step"] for r in rows])
     mean = np.array([r["mean_return"] for r in rows])
     std = np.array([r["std_return"] for r in rows])
